@@ -23,8 +23,18 @@ from .rotation import dcm_from_quat
 
 
 @njit(cache=True, error_model="numpy")
-def derivative_into(x, u_c, wind, p, out, scratch):
-    """Write dx/dt into out; scratch is a float array of at least 15 (no allocation per call)."""
+def rotor_commands_into(u_c, p, w_cmd):
+    """omega_c,i from the squared commands u_c, eq. (40); done once per held input."""
+    for i in range(6):
+        w_cmd[i] = rotor_command(u_c[i], p)
+
+
+@njit(cache=True, error_model="numpy")
+def derivative_into(x, w_cmd, wind, p, out, scratch):
+    """Write dx/dt into out for rotor speed commands w_cmd (rad/s, from rotor_commands_into).
+
+    scratch is a float array of at least 15, so the hot path allocates nothing.
+    """
     R = scratch[:9].reshape((3, 3))
     q0, q1, q2, q3 = x[S.Q], x[S.Q + 1], x[S.Q + 2], x[S.Q + 3]
     qn2 = q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3
@@ -42,8 +52,7 @@ def derivative_into(x, u_c, wind, p, out, scratch):
     # actuators, eqs. (39)-(40)
     rotor_wdot = scratch[9:15]
     for i in range(6):
-        w_cmd = rotor_command(u_c[i], p)
-        rotor_wdot[i] = rotor_speed_rate(w_cmd, x[S.ROTOR + i], p)
+        rotor_wdot[i] = rotor_speed_rate(w_cmd[i], x[S.ROTOR + i], p)
         out[S.ROTOR + i] = rotor_wdot[i]
     fbz, mx, my, mz = forces_moments(x[S.ROTOR:S.ROTOR + 6], rotor_wdot, wx, wy, rho, p)
 
@@ -119,7 +128,9 @@ def derivative_into(x, u_c, wind, p, out, scratch):
 @njit(cache=True, error_model="numpy")
 def derivative(x, u_c, wind, p):
     out = np.empty(S.N_STATE)
-    derivative_into(x, u_c, wind, p, out, np.empty(S.N_STATE))
+    w_cmd = np.empty(6)
+    rotor_commands_into(u_c, p, w_cmd)
+    derivative_into(x, w_cmd, wind, p, out, np.empty(S.N_STATE))
     return out
 
 
@@ -130,18 +141,20 @@ def rk4_steps_into(x, u_c, wind, p, dt, n, work):
     work is a (6, N_STATE) scratch array so that a long run allocates nothing per step.
     """
     k1, k2, k3, k4, xt, scratch = work[0], work[1], work[2], work[3], work[4], work[5]
+    w_cmd = scratch[15:21]
+    rotor_commands_into(u_c, p, w_cmd)
     ns = x.shape[0]
     for _ in range(n):
-        derivative_into(x, u_c, wind, p, k1, scratch)
+        derivative_into(x, w_cmd, wind, p, k1, scratch)
         for j in range(ns):
             xt[j] = x[j] + 0.5 * dt * k1[j]
-        derivative_into(xt, u_c, wind, p, k2, scratch)
+        derivative_into(xt, w_cmd, wind, p, k2, scratch)
         for j in range(ns):
             xt[j] = x[j] + 0.5 * dt * k2[j]
-        derivative_into(xt, u_c, wind, p, k3, scratch)
+        derivative_into(xt, w_cmd, wind, p, k3, scratch)
         for j in range(ns):
             xt[j] = x[j] + dt * k3[j]
-        derivative_into(xt, u_c, wind, p, k4, scratch)
+        derivative_into(xt, w_cmd, wind, p, k4, scratch)
         for j in range(ns):
             x[j] += dt / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
 
