@@ -1,0 +1,177 @@
+"""vamex-results: fly the digital-8 in the three configurations and write docs/results.md.
+
+Also flies the variants that the errata make switchable (no thrust-vector saturation, the
+"natural" reading of eq. 103, PCA's damping with the printed sign) so that each change from the
+paper is measured. --json FILE writes the claim figures per configuration for a script to check.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from . import figures
+from flightsw.trajectory import TrajectoryLimits
+
+from .closed_loop import ROOT, RunConfig, run
+
+CONFIGS = ("none", "pca", "tva")
+LABEL = {"none": "baseline", "pca": "PCA", "tva": "TVA"}
+PAPER = {  # Sect. 5 and Figs. 9, 13
+    "none": {"min_gamma_deg": 30.0, "max_ex_m": 0.2, "max_ey_m": 0.6, "settles": False},
+    "pca": {"min_gamma_deg": 40.0, "max_ex_m": 0.2, "max_ey_m": 0.6, "settles": True},
+    "tva": {"min_gamma_deg": 50.0, "max_ex_m": 0.5, "max_ey_m": 2.0, "settles": True},
+}
+
+
+def claim_figures(log: dict) -> dict:
+    """The numbers behind claims (a)-(d) of Sect. 5 for one flight."""
+    t = log["t"]
+    during = t <= log["maneuver_end_s"]
+    gamma = np.degrees(log["gamma"])
+    e = log["e_p"]
+    last = t >= t[-1] - 10.0
+    return {
+        "min_gamma_deg": float(gamma.min()),
+        "max_abs_ex_m": float(np.abs(e[during, 0]).max()),
+        "max_abs_ey_m": float(np.abs(e[during, 1]).max()),
+        "max_abs_ez_m": float(np.abs(e[during, 2]).max()),
+        "end_abs_ep_m": float(np.linalg.norm(e[-1])),
+        "end_gamma_deg": float(gamma[-1]),
+        "last10s_gamma_span_deg": float(gamma[last].max() - gamma[last].min()),
+        "last10s_max_abs_ep_m": float(np.linalg.norm(e[last], axis=1).max()),
+        "max_rotors_clipped": int(log["rotors_clipped"].max()),
+        "max_thrust_integrator_N": float(log["thrust_integrator"].max()),
+        # lost: the balloon ends up below the rotor plane, or the vehicle far from its reference
+        "lost": bool(not np.all(np.isfinite(log["r"])) or gamma.min() < 0.0
+                     or np.linalg.norm(e[-1]) > 5.0),
+        "maneuver_end_s": float(log["maneuver_end_s"]),
+        "flight_s": float(t[-1]),
+    }
+
+
+def fly_all(variants: dict[str, RunConfig], show_progress: bool = True) -> dict[str, dict]:
+    try:
+        from tqdm import tqdm
+    except ImportError:  # pragma: no cover - tqdm is a dependency
+        tqdm = None
+    total = sum(c.t_end_s + 1.0 / c.control_rate_hz for c in variants.values())
+    bar = tqdm(total=total, unit="sim s", desc="flying", disable=not show_progress) if tqdm else None
+    logs = {}
+    for name, cfg in variants.items():
+        if bar:
+            bar.set_postfix_str(name)
+        t0 = time.perf_counter()
+        logs[name] = run(cfg, progress=bar.update if bar else None)
+        logs[name]["wall_s"] = time.perf_counter() - t0
+    if bar:
+        bar.close()
+    return logs
+
+
+def variants(base: RunConfig) -> dict[str, RunConfig]:
+    v = {m: replace(base, mode=m) for m in CONFIGS}
+    for m in CONFIGS:
+        v[f"{m}, no thrust saturation"] = replace(base, mode=m, controller_overrides={"thrust_saturation": False})
+        v[f"{m}, eq. (103) natural"] = replace(base, mode=m, controller_overrides={"direction_model": "natural"})
+    # eq. (122) literally: velocity steps of 3 m/s and 1 m/s, no ramp (erratum 12)
+    steps = TrajectoryLimits(accel_horizontal_m_s2=1e4, accel_vertical_m_s2=1e4)
+    for m in CONFIGS:
+        v[f"{m}, unramped command"] = replace(base, mode=m, trajectory_limits=steps)
+        v[f"{m}, unramped command, no thrust saturation"] = replace(
+            base, mode=m, trajectory_limits=steps, controller_overrides={"thrust_saturation": False})
+    v["pca, printed D_Bal sign"] = replace(base, mode="pca", controller_overrides={"pca_damping_sign": -1})
+    v["tva, printed D_Bal sign"] = replace(base, mode="tva", controller_overrides={"tva_damping_sign": -1})
+    return v
+
+
+def _fmt(x, nd=2):
+    return "lost" if x is None or (isinstance(x, float) and not math.isfinite(x)) else f"{x:.{nd}f}"
+
+
+def results_markdown(figs: dict[str, dict], fig_dir_rel: str) -> str:
+    out = ["# Results: the digital-8 in three configurations (paper Sect. 5)", "",
+           "Written by `vamex-results` (sitl/results.py); every figure below comes from one run of it.",
+           "Physics 1 kHz RK4, control 1 kHz, mission `missions/digital8.plan` (docs/missions.md).", "",
+           "## Paper vs ours", "",
+           "| configuration | min gamma [deg] paper / ours | max abs e_x [m] paper / ours | "
+           "max abs e_y [m] paper / ours | abs e_p at end [m] | gamma at end [deg] | settles (paper) |",
+           "|---|---|---|---|---|---|---|"]
+    for m in CONFIGS:
+        f, pp = figs[m], PAPER[m]
+        out.append(f"| {LABEL[m]} | ~{pp['min_gamma_deg']:.0f} / {_fmt(f['min_gamma_deg'], 1)} | "
+                   f"~{pp['max_ex_m']} / {_fmt(f['max_abs_ex_m'])} | ~{pp['max_ey_m']} / {_fmt(f['max_abs_ey_m'])} | "
+                   f"{_fmt(f['end_abs_ep_m'], 3)} | {_fmt(f['end_gamma_deg'], 1)} | "
+                   f"{'yes' if pp['settles'] else 'no'} |")
+    out += ["", "## Every change from the paper, measured", "",
+            "| variant | lost | min gamma [deg] | max abs e_x [m] | max abs e_y [m] | abs e_p at end [m] | "
+            "gamma at end [deg] | gamma span, last 10 s [deg] | max rotors clipped | max T^R [N] |",
+            "|---|---|---|---|---|---|---|---|---|---|"]
+    for name, f in figs.items():
+        out.append(f"| {name} | {'yes' if f['lost'] else 'no'} | {_fmt(f['min_gamma_deg'], 1)} | "
+                   f"{_fmt(f['max_abs_ex_m'])} | {_fmt(f['max_abs_ey_m'])} | {_fmt(f['end_abs_ep_m'], 3)} | "
+                   f"{_fmt(f['end_gamma_deg'], 1)} | {_fmt(f['last10s_gamma_span_deg'], 2)} | "
+                   f"{f['max_rotors_clipped']} | {_fmt(f['max_thrust_integrator_N'])} |")
+    out += ["", "## Figures", ""]
+    for png, what in (("fig08_position.png", "Fig. 8, position tracking"),
+                      ("fig09_position_error.png", "Fig. 9, position error"),
+                      ("fig10_thrust_baseline.png", "Fig. 10, thrust vector tracking, baseline"),
+                      ("fig11_thrust_pca.png", "Fig. 11, thrust vector tracking, PCA"),
+                      ("fig12_thrust_tva.png", "Fig. 12, thrust vector tracking, TVA"),
+                      ("fig13_rope_angle.png", "Fig. 13, rope angle"),
+                      ("rope_angle_no_saturation.png", "rope angle without the thrust-vector saturation")):
+        out.append(f"![{what}]({fig_dir_rel}/{png})")
+        out.append("")
+    return "\n".join(out)
+
+
+def write_figures(logs: dict[str, dict], fig_dir: Path):
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    main = {LABEL[m]: logs[m] for m in CONFIGS}
+    figures.position_tracking(main, fig_dir / "fig08_position.png")
+    figures.position_error(main, fig_dir / "fig09_position_error.png")
+    figures.thrust_tracking("baseline", logs["none"], fig_dir / "fig10_thrust_baseline.png")
+    figures.thrust_tracking("PCA", logs["pca"], fig_dir / "fig11_thrust_pca.png")
+    figures.thrust_tracking("TVA", logs["tva"], fig_dir / "fig12_thrust_tva.png")
+    figures.rope_angle(main, fig_dir / "fig13_rope_angle.png")
+    figures.rope_angle({LABEL[m]: logs[f"{m}, no thrust saturation"] for m in CONFIGS},
+                       fig_dir / "rope_angle_no_saturation.png")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="vamex-results", description=__doc__)
+    ap.add_argument("--out", default=str(ROOT / "docs" / "results.md"), help="markdown file to write")
+    ap.add_argument("--json", dest="json_path", help="also write the claim figures as JSON")
+    ap.add_argument("--control-rate", type=float, default=1000.0, help="control rate [Hz] (100..1000)")
+    ap.add_argument("--only-main", action="store_true", help="fly only the three configurations")
+    ap.add_argument("--no-progress", action="store_true")
+    args = ap.parse_args(argv)
+    base = RunConfig(control_rate_hz=args.control_rate)
+    vs = variants(base)
+    if args.only_main:
+        vs = {m: vs[m] for m in CONFIGS}
+    logs = fly_all(vs, show_progress=not args.no_progress)
+    figs = {name: claim_figures(log) for name, log in logs.items()}
+    out = Path(args.out)
+    if not args.only_main:
+        fig_dir = out.parent / "figures"
+        write_figures(logs, fig_dir)
+        out.write_text(results_markdown(figs, fig_dir.name) + "\n")
+        print(f"wrote {out} and {fig_dir}/")
+    if args.json_path:
+        Path(args.json_path).write_text(json.dumps({m: figs[m] for m in figs}, indent=2) + "\n")
+    for m in CONFIGS:
+        f = figs[m]
+        print(f"{LABEL[m]:9s} min gamma {f['min_gamma_deg']:5.1f} deg  max|e_x| {f['max_abs_ex_m']:.2f} m  "
+              f"max|e_y| {f['max_abs_ey_m']:.2f} m  end |e_p| {f['end_abs_ep_m']:.3f} m  "
+              f"end gamma {f['end_gamma_deg']:.1f} deg  wall {logs[m]['wall_s']:.2f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,75 @@
+"""The in-process closed loop (plant + controller), and the paper's claims (a) and (d) end to end."""
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from sitl.closed_loop import ROOT, RunConfig, run
+from sitl.results import CONFIGS, claim_figures
+
+SHORT_HOP = ROOT / "missions" / "short_hop.plan"
+
+
+@pytest.fixture(scope="module")
+def digital8():
+    """The paper's mission in the three configurations (about 1 s of wall time each)."""
+    return {m: run(RunConfig(mode=m)) for m in CONFIGS}
+
+
+def test_runs_are_deterministic_and_chunking_changes_nothing():
+    cfg = RunConfig(mission=SHORT_HOP, t_end_s=25.0)
+    a = run(cfg, chunk_s=5.0)
+    b = run(cfg, chunk_s=1.0)
+    np.testing.assert_array_equal(a["x_final"], b["x_final"])
+    np.testing.assert_array_equal(a["r"], b["r"])
+
+
+@pytest.mark.parametrize("rate", [100.0, 250.0, 1000.0])
+def test_short_hop_at_any_control_rate(rate):
+    log = run(RunConfig(mission=SHORT_HOP, t_end_s=25.0, control_rate_hz=rate))
+    t, r, r_c = log["t"], log["r"], log["r_c"]
+    assert np.max(np.abs(log["e_p"])) < 0.4          # the climb from the ground lags most
+    assert r[:, 2].min() < -2.5                       # it took off to about 3 m
+    i = np.searchsorted(t, 15.0)                      # holding at the waypoint, 5 m east
+    assert abs(r[i, 1] - 5.0) < 0.3
+    assert abs(r[-1, 2] - r_c[-1, 2]) < 0.3           # landed where commanded
+
+
+def test_rates_agree_with_each_other():
+    logs = {rate: run(RunConfig(mission=SHORT_HOP, t_end_s=20.0, control_rate_hz=rate, log_rate_hz=10.0))
+            for rate in (100.0, 1000.0)}
+    diff = np.max(np.abs(logs[100.0]["r"] - logs[1000.0]["r"]))
+    assert diff < 0.05                                # same continuous-time controller
+
+
+@pytest.mark.parametrize("rate", [250.0, 1000.0])
+def test_yaw_rate_follows_its_pt1_on_the_real_plant(rate):
+    """With the rotors' spin-up torque of eq. (38) in the plant (docs/controller.md)."""
+    log = run(RunConfig(mission=SHORT_HOP, t_end_s=12.0, control_rate_hz=rate, yaw_rate_cmd_rad_s=0.1))
+    t, wz = log["t"], log["omega"][:, 2]
+    wz_ref = 0.1 * (1.0 - np.exp(-t / 1.25))            # the PT1 reference of eq. (95)
+    airborne = t > 3.0                                  # the legs' friction holds it before
+    assert np.max(np.abs(wz - wz_ref)[airborne]) < 0.005
+    assert abs(wz[-1] - 0.1) < 0.002
+
+
+def test_yaw_compensation_is_what_lets_250_hz_fly():
+    on = run(RunConfig(mission=SHORT_HOP, t_end_s=25.0, control_rate_hz=250.0))
+    off = run(RunConfig(mission=SHORT_HOP, t_end_s=25.0, control_rate_hz=250.0,
+                        controller_overrides={"yaw_reaction_compensation": False}))
+    assert np.max(np.abs(on["e_p"])) < 0.4
+    assert np.max(np.abs(off["e_p"])) > 1.0               # the paper's CDM at 250 Hz: yaw chatter
+
+
+def test_claim_a_rope_angle_never_below_20_deg(digital8):
+    for m, log in digital8.items():
+        assert claim_figures(log)["min_gamma_deg"] > 20.0, m
+
+
+def test_all_configurations_track_the_digital8(digital8):
+    for m, log in digital8.items():
+        f = claim_figures(log)
+        assert not f["lost"], m
+        assert f["max_abs_ez_m"] < 0.5, m
+        assert f["max_abs_ex_m"] < 2.0 and f["max_abs_ey_m"] < 3.0, m
+        assert abs(log["t"][-1] - 180.0) < 0.01
