@@ -8,6 +8,7 @@ decimated rate.
 from __future__ import annotations
 
 import math
+from functools import lru_cache
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -16,7 +17,7 @@ from numba import njit
 
 from flightsw import controller as C
 from flightsw.controller_params import ControllerParams, load_controller_params
-from flightsw.trajectory import TrajectoryLimits, sample
+from flightsw.trajectory import TrajectoryLimits, TrajectorySamples, sample
 from protocol.missions import load_mission
 from simulator import plant
 from simulator import state_layout as S
@@ -108,6 +109,14 @@ def fly(x, p_plant, xc, p_ctrl, r_c, yaw_rate_c, winds, n_sub, dt_phys, dt_ctrl,
     return row
 
 
+@lru_cache(maxsize=8)
+def trajectory(mission: Path, dt_ctrl: float, t_end_s: float, limits: TrajectoryLimits,
+               start: tuple) -> TrajectorySamples:
+    """The pilot command r_c for every control step; it does not depend on the configuration,
+    so the variants of one mission share it (read-only)."""
+    return sample(load_mission(mission), dt_ctrl, t_end_s, limits, start_ned=start)
+
+
 def controller_params(cfg: RunConfig, base: ControllerParams | None = None) -> ControllerParams:
     base = base or load_controller_params()
     options = replace(base.options, augmentation=cfg.mode, **cfg.controller_overrides)
@@ -133,7 +142,7 @@ def run(cfg: RunConfig, vp: VehicleParams | None = None, cp: ControllerParams | 
     r0 = x[S.R:S.R + 3].copy()
     # the command starts where the vehicle rests, and a landing ends there (body centre 0.2 m up)
     limits = replace(cfg.trajectory_limits or TrajectoryLimits(), ground_z_m=float(r0[2]))
-    traj = sample(load_mission(cfg.mission), dt_ctrl, cfg.t_end_s, limits, start_ned=tuple(r0))
+    traj = trajectory(Path(cfg.mission), dt_ctrl, cfg.t_end_s, limits, tuple(r0))
     r_c = np.ascontiguousarray(traj.r_c)
     n_steps = r_c.shape[0]
     wind = Wind(cfg.wind, PHYSICS_DT_US * 1e-6)

@@ -85,8 +85,17 @@ def variants(base: RunConfig) -> dict[str, RunConfig]:
         v[f"{m}, unramped command"] = replace(base, mode=m, trajectory_limits=steps)
         v[f"{m}, unramped command, no thrust saturation"] = replace(
             base, mode=m, trajectory_limits=steps, controller_overrides={"thrust_saturation": False})
-    v["pca, printed D_Bal sign"] = replace(base, mode="pca", controller_overrides={"pca_damping_sign": -1})
-    v["tva, printed D_Bal sign"] = replace(base, mode="tva", controller_overrides={"tva_damping_sign": -1})
+    # erratum 8: the printed PCA velocity v^RQ (with its printed sign, and flipped), TVA's sign flipped
+    v["pca, printed eq. (121) (v^RQ)"] = replace(base, mode="pca",
+                                                 controller_overrides={"pca_damping_velocity": "relative"})
+    v["pca, v^RQ, D_Bal sign +1"] = replace(base, mode="pca", controller_overrides={
+        "pca_damping_velocity": "relative", "pca_damping_sign": 1})
+    v["tva, D_Bal sign +1"] = replace(base, mode="tva", controller_overrides={"tva_damping_sign": 1})
+    # the yaw pre-compensator for the rotors' spin-up torque, at 250 Hz control (docs/controller.md)
+    for m in CONFIGS:
+        v[f"{m}, 250 Hz control"] = replace(base, mode=m, control_rate_hz=250.0)
+        v[f"{m}, 250 Hz, no yaw compensation"] = replace(
+            base, mode=m, control_rate_hz=250.0, controller_overrides={"yaw_reaction_compensation": False})
     return v
 
 
@@ -117,7 +126,7 @@ def results_markdown(figs: dict[str, dict], fig_dir_rel: str) -> str:
                    f"{_fmt(f['max_abs_ex_m'])} | {_fmt(f['max_abs_ey_m'])} | {_fmt(f['end_abs_ep_m'], 3)} | "
                    f"{_fmt(f['end_gamma_deg'], 1)} | {_fmt(f['last10s_gamma_span_deg'], 2)} | "
                    f"{f['max_rotors_clipped']} | {_fmt(f['max_thrust_integrator_N'])} |")
-    out += ["", "## Figures", ""]
+    out += ["", "## Why ours differs from the paper", ""] + discussion(figs) + ["", "## Figures", ""]
     for png, what in (("fig08_position.png", "Fig. 8, position tracking"),
                       ("fig09_position_error.png", "Fig. 9, position error"),
                       ("fig10_thrust_baseline.png", "Fig. 10, thrust vector tracking, baseline"),
@@ -128,6 +137,56 @@ def results_markdown(figs: dict[str, dict], fig_dir_rel: str) -> str:
         out.append(f"![{what}]({fig_dir_rel}/{png})")
         out.append("")
     return "\n".join(out)
+
+
+def discussion(figs: dict[str, dict]) -> list[str]:
+    """What the tables show, with the measured numbers (so the text cannot go stale)."""
+    f = figs
+    order = sorted(CONFIGS, key=lambda m: -f[m]["min_gamma_deg"])
+    lines = [
+        f"- **(a) holds**: the lowest rope angle is {min(f[m]['min_gamma_deg'] for m in CONFIGS):.1f} deg, "
+        "above the never-exceed 20 deg in every configuration.",
+        "- **(b) partly**: the order of the lowest gamma is "
+        + " > ".join(f"{LABEL[m]} ({f[m]['min_gamma_deg']:.1f})" for m in order)
+        + "; the paper has TVA (50) > PCA (40) > baseline (30). TVA is highest in ours too. Our swings "
+        "are smaller because our pilot command is ramped at 0.5 m/s^2 (erratum 12, docs/missions.md): "
+        "with the command of eq. (122) taken literally as 3 m/s velocity steps (rows \"unramped "
+        f"command\") the lowest gamma falls to {f['none, unramped command']['min_gamma_deg']:.1f} / "
+        f"{f['pca, unramped command']['min_gamma_deg']:.1f} / {f['tva, unramped command']['min_gamma_deg']:.1f} "
+        "deg (baseline / PCA / TVA), close to the paper's 30 deg for the baseline, but the position errors "
+        "then grow to several metres. The paper's trajectory is not specified well enough to match both.",
+        f"- **(c) holds for the baseline and PCA** (x {f['none']['max_abs_ex_m']:.2f} / "
+        f"{f['pca']['max_abs_ex_m']:.2f} m, y {f['none']['max_abs_ey_m']:.2f} / {f['pca']['max_abs_ey_m']:.2f} m "
+        f"against 0.2 / 0.6 m). TVA errs more, as in the paper (x {f['tva']['max_abs_ex_m']:.2f} m, "
+        f"y {f['tva']['max_abs_ey_m']:.2f} m against 0.5 / 2 m): its x error is larger than the paper's.",
+        f"- **(d) holds**: with PCA and TVA the rope angle's span over the last 10 s is "
+        f"{f['pca']['last10s_gamma_span_deg']:.2f} and {f['tva']['last10s_gamma_span_deg']:.2f} deg, "
+        f"|e_p| at the end {f['pca']['end_abs_ep_m']:.3f} and {f['tva']['end_abs_ep_m']:.3f} m, gamma "
+        f"{f['pca']['end_gamma_deg']:.1f} and {f['tva']['end_gamma_deg']:.1f} deg; the baseline still "
+        f"swings by {f['none']['last10s_gamma_span_deg']:.2f} deg at the end. Its |e_p| is small "
+        f"({f['none']['end_abs_ep_m']:.3f} m) because the integral action keeps it "
+        "tracking; the paper's baseline kept a steady-state error.",
+        "- **PCA needs our velocity signal** (erratum 8, docs/controller.md): eq. (121) as printed, with "
+        f"v^RQ, swings by {f['pca, printed eq. (121) (v^RQ)']['last10s_gamma_span_deg']:.1f} deg at the end "
+        "(a vehicle mode near 2.1 rad/s grows); with the D_Bal sign flipped it is stable but does not damp "
+        f"({f['pca, v^RQ, D_Bal sign +1']['last10s_gamma_span_deg']:.1f} deg). Ours uses v^Q - v_r,nominal.",
+        "- **TVA's printed sign is the damping one** (erratum 8): with +1 the end swing is "
+        f"{f['tva, D_Bal sign +1']['last10s_gamma_span_deg']:.2f} deg against "
+        f"{f['tva']['last10s_gamma_span_deg']:.2f} deg.",
+        "- **Eq. (103)**: the natural reading (1.75 rad/s, zeta 1) degrades both augmentations (TVA's lowest "
+        f"gamma {f['tva, eq. (103) natural']['min_gamma_deg']:.1f} deg, PCA's end |e_p| "
+        f"{f['pca, eq. (103) natural']['end_abs_ep_m']:.2f} m); the literal one (default) is the one under "
+        "which TVA and PCA damp, as the independent check found.",
+        "- **Thrust-vector saturation** (erratum 10): on the ramped mission it never engages and the rows "
+        "with and without it are the same. On the literal velocity steps it is what keeps the vehicle: "
+        "without it all three configurations are lost (the thrust integrator winds up to "
+        f"{f['none, unramped command, no thrust saturation']['max_thrust_integrator_N']:.0f} N, all six "
+        "rotors clip, the balloon ends below the rotor plane).",
+        "- **Yaw spin-up compensation** (docs/controller.md): at 1 kHz control it changes nothing measurable; "
+        "at 250 Hz without it the baseline and TVA are lost and PCA swings by "
+        f"{f['pca, 250 Hz, no yaw compensation']['last10s_gamma_span_deg']:.1f} deg.",
+    ]
+    return lines
 
 
 def write_figures(logs: dict[str, dict], fig_dir: Path):

@@ -73,3 +73,25 @@ def test_all_configurations_track_the_digital8(digital8):
         assert f["max_abs_ez_m"] < 0.5, m
         assert f["max_abs_ex_m"] < 2.0 and f["max_abs_ey_m"] < 3.0, m
         assert abs(log["t"][-1] - 180.0) < 0.01
+
+
+def test_claim_d_augmentations_settle_and_the_baseline_does_not(digital8):
+    figs = {m: claim_figures(log) for m, log in digital8.items()}
+    for m in ("pca", "tva"):
+        f = figs[m]
+        assert f["last10s_gamma_span_deg"] < 1.0, m       # rope oscillation died out
+        assert f["end_abs_ep_m"] < 0.05, m                # |e_p| -> 0 by the end of the hold
+        assert f["end_gamma_deg"] > 88.0, m               # balloon above the vehicle
+    assert figs["none"]["last10s_gamma_span_deg"] > 2.0   # the baseline still swings
+
+
+def test_claims_b_and_c_where_they_hold(digital8):
+    """Reported in docs/results.md; asserted here only where ours agrees with the paper."""
+    figs = {m: claim_figures(log) for m, log in digital8.items()}
+    # (b): TVA keeps the rope angle highest (the paper's PCA > baseline order does not come out)
+    assert figs["tva"]["min_gamma_deg"] > max(figs["none"]["min_gamma_deg"], figs["pca"]["min_gamma_deg"])
+    # (c): baseline and PCA within about 0.2 m (x) and 0.6 m (y); TVA errs more, y within 2 m
+    for m in ("none", "pca"):
+        assert figs[m]["max_abs_ex_m"] < 0.25 and figs[m]["max_abs_ey_m"] < 0.6, m
+    assert figs["tva"]["max_abs_ey_m"] < 2.0
+    assert figs["tva"]["max_abs_ex_m"] > 2 * max(figs["none"]["max_abs_ex_m"], figs["pca"]["max_abs_ex_m"])

@@ -1,0 +1,70 @@
+"""Closed-loop speed: the 180 s digital-8 in-process, 1 kHz physics and 1 kHz control.
+
+Run: .venv/bin/python bench/closed_loop.py
+Prints, per configuration, the median wall time of the compiled flight loop (the pilot command
+r_c is sampled once per mission and shared by the configurations; its cost is printed apart),
+the plant-only figure of the same 180,000 RK4 steps measured in the same run (so the
+controller's share shows), and the peak resident memory. Last line:
+closed_loop_realtime_factor=<slowest configuration>.
+"""
+import resource
+import statistics
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+import numpy as np  # noqa: E402
+
+from sitl.closed_loop import RunConfig, run, trajectory  # noqa: E402
+from sitl.results import CONFIGS  # noqa: E402
+from simulator import plant  # noqa: E402
+from simulator.params import load_vehicle  # noqa: E402
+
+FLIGHT_S = 180.0
+
+
+def plant_only(trials=5):
+    vp = load_vehicle()
+    p = plant.pack(vp)
+    x = plant.initial_state(vp)
+    x[2] = -10.0
+    x[13:19] = 590.0
+    u = np.full(6, 592.0 ** 2)
+    plant.rk4_steps(x, u, np.zeros(3), p, 1e-3, 10)
+    times = []
+    for _ in range(trials):
+        t = time.perf_counter()
+        plant.rk4_steps(x, u, np.zeros(3), p, 1e-3, int(FLIGHT_S * 1000))
+        times.append(time.perf_counter() - t)
+    return statistics.median(times)
+
+
+def main(trials=5):
+    run(RunConfig(t_end_s=1.0))                       # compile / load the cache
+    trajectory.cache_clear()
+    t = time.perf_counter()
+    run(RunConfig(mode="none"))                       # includes sampling r_c once
+    first = time.perf_counter() - t
+    walls = {}
+    for mode in CONFIGS:
+        ts = []
+        for _ in range(trials):
+            t = time.perf_counter()
+            run(RunConfig(mode=mode))
+            ts.append(time.perf_counter() - t)
+        walls[mode] = statistics.median(ts)
+    t_plant = plant_only()
+    peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    print(f"pilot command r_c sampled once per mission: {first - walls['none']:.3f} s")
+    for mode, w in walls.items():
+        print(f"{mode:5s}: {w:.3f} s wall for {FLIGHT_S:.0f} s of flight = {FLIGHT_S / w:6.0f}x real time")
+    print(f"plant only (same 180,000 RK4 steps): {t_plant:.3f} s = {FLIGHT_S / t_plant:.0f}x real time; "
+          f"controller + logging share of the slowest: {max(walls.values()) - t_plant:.3f} s")
+    print(f"peak resident memory: {peak_mb:.0f} MB")
+    print(f"closed_loop_realtime_factor={FLIGHT_S / max(walls.values()):.0f}")
+
+
+if __name__ == "__main__":
+    main()
