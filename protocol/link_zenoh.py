@@ -1,0 +1,240 @@
+"""Zenoh link: raw MAVLink 2 frames as zenoh payloads, one key per direction and vehicle.
+
+Key convention (no MAVLink-over-zenoh standard exists, so we define one), for a prefix such as
+``vamex/1`` (one id per vehicle keeps several vehicles apart on one bus):
+
+    <prefix>/sim        simulator -> flight software (HIL_STATE_QUATERNION, ROPE_STATE)
+    <prefix>/fsw        flight software -> simulator (HIL_ACTUATOR_CONTROLS)
+    <prefix>/gcs/up     ground station -> flight software
+    <prefix>/gcs/down   flight software -> ground station
+
+A role picks which key a link publishes on and which it subscribes to (ROLE_KEYS), or pass
+pub_key/sub_key. One send() is one put(): the frames of a lockstep step travel as one sample.
+
+The session is a zenoh peer with no router by default, multicast scouting on so processes on one
+machine find each other; to span machines or to isolate test runs, turn scouting off and list
+listen/connect endpoints (``tcp/10.0.0.2:7447``). Publishers are declared express (no batching
+delay: ~50-70 us round trip here against ~200 us with default batching).
+"""
+
+from __future__ import annotations
+
+import json
+import queue
+import threading
+import weakref
+from urllib.parse import parse_qs
+
+import zenoh
+
+from protocol.links import MAX_CHUNKS_PER_RECV, Link, LinkError
+
+# role -> (key suffix published on, key suffix subscribed to)
+ROLE_KEYS = {
+    "sim": ("sim", "fsw"),
+    "fsw": ("fsw", "sim"),
+    "gcs": ("gcs/up", "gcs/down"),  # the ground station
+    "fsw-gcs": ("gcs/down", "gcs/up"),  # the flight software's ground-station side
+}
+
+_TRUE = {"1", "true", "on", "yes"}
+_FALSE = {"0", "false", "off", "no"}
+
+
+def _flag(value: str, name: str, url: str) -> bool:
+    v = value.strip().lower()
+    if v in _TRUE:
+        return True
+    if v in _FALSE:
+        return False
+    raise LinkError(f"{url}: {name}={value!r} is not on/off")
+
+
+def session_config(
+    *,
+    mode: str | None = None,
+    multicast_scouting: bool | None = None,
+    listen: list[str] | tuple[str, ...] | None = None,
+    connect: list[str] | tuple[str, ...] | None = None,
+    config_file: str | None = None,
+) -> zenoh.Config:
+    """A zenoh Config: from config_file if given, else peer mode with multicast scouting on;
+    then each argument that is not None overrides."""
+    if config_file is not None:
+        cfg = zenoh.Config.from_file(config_file)
+    else:
+        cfg = zenoh.Config()
+        mode = "peer" if mode is None else mode
+        multicast_scouting = True if multicast_scouting is None else multicast_scouting
+    if mode is not None:
+        cfg.insert_json5("mode", json.dumps(mode))
+    if multicast_scouting is not None:
+        cfg.insert_json5("scouting/multicast/enabled", json.dumps(bool(multicast_scouting)))
+    if listen is not None:
+        cfg.insert_json5("listen/endpoints", json.dumps(list(listen)))
+    if connect is not None:
+        cfg.insert_json5("connect/endpoints", json.dumps(list(connect)))
+    return cfg
+
+
+# A zenoh session still open when the interpreter finalises (with a Python callback subscriber)
+# hangs the process at exit. threading's pre-shutdown hook runs before that point, unlike atexit
+# (measured: atexit is too late), so close whatever the program forgot.
+_open_links: "weakref.WeakSet[ZenohLink]" = weakref.WeakSet()
+_hook_lock = threading.Lock()
+_hook_installed = False
+
+
+def _close_forgotten_links() -> None:
+    for link in list(_open_links):
+        try:
+            link.close()
+        except Exception:
+            pass
+
+
+def _install_exit_hook() -> None:
+    global _hook_installed
+    with _hook_lock:
+        if not _hook_installed:
+            register = getattr(threading, "_register_atexit", None)
+            if register is not None:
+                register(_close_forgotten_links)
+            else:  # pragma: no cover - CPython >= 3.9 has it
+                import atexit
+
+                atexit.register(_close_forgotten_links)
+            _hook_installed = True
+
+
+class ZenohLink(Link):
+    datagram = True  # one sample = one send()
+
+    def __init__(
+        self,
+        url: str,
+        prefix: str,
+        *,
+        role: str | None = None,
+        pub_key: str | None = None,
+        sub_key: str | None = None,
+        session: zenoh.Session | None = None,
+        mode: str | None = None,
+        multicast_scouting: bool | None = None,
+        listen: list[str] | tuple[str, ...] | None = None,
+        connect: list[str] | tuple[str, ...] | None = None,
+        config_file: str | None = None,
+        express: bool = True,
+        **kw,
+    ) -> None:
+        super().__init__(url, **kw)
+        prefix = prefix.strip("/")
+        if role is not None:
+            if role not in ROLE_KEYS:
+                raise LinkError(f"{url}: unknown role {role!r} (one of {', '.join(ROLE_KEYS)})")
+            pub_suffix, sub_suffix = ROLE_KEYS[role]
+            pub_key = pub_key or f"{prefix}/{pub_suffix}"
+            sub_key = sub_key or f"{prefix}/{sub_suffix}"
+        if not pub_key or not sub_key:
+            raise LinkError(f"{url}: give a role ({', '.join(ROLE_KEYS)}) or both pub_key and sub_key")
+        if pub_key == sub_key:
+            raise LinkError(f"{url}: publishing and subscribing on {pub_key} would hear ourselves")
+        self.pub_key, self.sub_key = pub_key, sub_key
+        self._owns_session = session is None
+        if session is None:
+            cfg = session_config(
+                mode=mode, multicast_scouting=multicast_scouting, listen=listen, connect=connect, config_file=config_file
+            )
+            try:
+                session = zenoh.open(cfg)
+            except Exception as exc:  # zenoh.ZError: e.g. listen endpoint in use
+                raise LinkError(f"{url}: cannot open zenoh session: {exc}") from None
+        self.session = session
+        # SimpleQueue fed from zenoh's thread: C-level put/get(timeout), measured as fast as the
+        # native FIFO handler, and unlike it, get() takes a timeout
+        self._inbox: queue.SimpleQueue[bytes] = queue.SimpleQueue()
+        inbox_put = self._inbox.put
+        try:
+            self._sub = session.declare_subscriber(sub_key, lambda sample: inbox_put(sample.payload.to_bytes()))
+            self._pub = session.declare_publisher(pub_key, express=express)
+        except Exception as exc:
+            if self._owns_session:
+                session.close()
+            raise LinkError(f"{url}: cannot declare {pub_key}/{sub_key}: {exc}") from None
+        _install_exit_hook()
+        _open_links.add(self)
+
+    @classmethod
+    def from_url(cls, url: str, **kw) -> "ZenohLink":
+        """zenoh/<prefix>?role=..&mode=..&scouting=on|off&listen=EP,EP&connect=EP&config=FILE&express=on|off
+
+        Keyword arguments win over URL parameters.
+        """
+        body = url[len("zenoh/") :]
+        prefix, _, query = body.partition("?")
+        if not prefix.strip("/"):
+            raise LinkError(f"{url}: expected zenoh/<key-prefix>")
+        params = parse_qs(query, keep_blank_values=True)
+        opts: dict = {}
+        for key, values in params.items():
+            value = values[-1]
+            if key == "role":
+                opts["role"] = value
+            elif key == "mode":
+                opts["mode"] = value
+            elif key in ("scouting", "multicast"):
+                opts["multicast_scouting"] = _flag(value, key, url)
+            elif key in ("listen", "connect"):
+                opts[key] = [ep for v in values for ep in v.split(",") if ep]
+            elif key == "config":
+                opts["config_file"] = value
+            elif key == "express":
+                opts["express"] = _flag(value, key, url)
+            elif key in ("pub", "sub"):
+                opts[f"{key}_key"] = value
+            else:
+                raise LinkError(f"{url}: unknown parameter {key!r}")
+        opts.update(kw)
+        return cls(url, prefix, **opts)
+
+    def ready(self) -> bool:
+        """A subscriber matching our publisher is known (a put now would be delivered)."""
+        if self._closed:
+            return False
+        try:
+            return bool(self._pub.matching_status.matching)
+        except Exception:
+            return False
+
+    def _transmit(self, data: bytes) -> bool:
+        try:
+            self._pub.put(data)
+            return True
+        except Exception:  # session closing underneath us
+            return False
+
+    def _receive(self, timeout_s: float) -> list[bytes]:
+        inbox = self._inbox
+        try:
+            chunks = [inbox.get(timeout=timeout_s) if timeout_s > 0.0 else inbox.get_nowait()]
+        except queue.Empty:
+            return []
+        while len(chunks) < MAX_CHUNKS_PER_RECV:
+            try:
+                chunks.append(inbox.get_nowait())
+            except queue.Empty:
+                break
+        return chunks
+
+    def _close(self) -> None:
+        _open_links.discard(self)
+        for entity in (self._sub, self._pub):
+            try:
+                entity.undeclare()
+            except Exception:
+                pass
+        if self._owns_session:
+            try:
+                self.session.close()
+            except Exception:
+                pass

@@ -1,0 +1,311 @@
+"""Links: move raw MAVLink 2 frames over a transport chosen by URL, as pymavlink/MAVProxy do.
+
+    link = open_link("udpin:0.0.0.0:14550")
+    link = open_link("zenoh/vamex/1?role=fsw&scouting=off&connect=tcp/127.0.0.1:7447")
+    link.send_messages([state_msg, rope_msg])     # the frames of one step go in ONE send
+    for msg in link.recv(timeout_s=0.01): ...     # parsed messages of the vamex dialect
+    link.close()
+
+URLs (``open_link``):
+
+    zenoh/<key-prefix>[?role=..&mode=..&scouting=on|off&listen=EP[,EP]&connect=EP[,EP]&config=FILE]
+    udpin:HOST:PORT      listen; replies go to the last peer heard (pymavlink's udpin)
+    udpout:HOST:PORT     send to HOST:PORT; replies are read on our ephemeral port
+    tcpin:HOST:PORT      server, one client at a time; survives a client leaving
+    tcp:HOST:PORT        client; reconnects when the server comes back
+    loopback:NAME        in-memory pair inside one process: the first open is one end, the second the other
+
+Every link gives the same guarantees: ``recv`` returns within its timeout and never raises on the
+bytes it receives (corrupt frames are dropped and counted in ``link.stats``); ``send`` never raises
+because the peer is gone (the drop is counted); ``peer_alive`` says whether a valid frame arrived
+from a connected peer within ``peer_timeout_s``. A link is used from one thread.
+"""
+
+from __future__ import annotations
+
+import queue
+import threading
+import time
+from abc import ABC, abstractmethod
+from dataclasses import asdict, dataclass
+from typing import Iterable
+
+from protocol import mavlink_vamex
+from protocol.frames import FrameParser, RxCounters, count_frames
+
+DEFAULT_PEER_TIMEOUT_S = 2.0  # a MAVLink GCS declares a link lost after a few missed 1 Hz heartbeats
+DEFAULT_SOURCE_SYSTEM = 1
+DEFAULT_SOURCE_COMPONENT = 1
+# chunks taken per recv() at most, so that a flooding peer cannot keep recv() from returning
+MAX_CHUNKS_PER_RECV = 1024
+
+
+class LinkError(Exception):
+    """A link cannot be opened, or is used after close (not raised for peer or data trouble)."""
+
+
+@dataclass
+class LinkStats(RxCounters):
+    """Counters of one link. rx_* come from the frame parser (see protocol.frames.RxCounters)."""
+
+    tx_sends: int = 0  # send() calls handed to the transport
+    tx_frames: int = 0  # frames in them
+    tx_bytes: int = 0
+    tx_dropped: int = 0  # send() calls dropped: no peer, peer gone, or transport error
+    rx_chunks: int = 0  # datagrams / samples / stream reads received
+    rx_bytes: int = 0
+    connects: int = 0  # peers accepted or (re)connected (TCP)
+    disconnects: int = 0  # peers lost (TCP)
+    rejected: int = 0  # connections turned away (tcpin: a live client is being served)
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+class Link(ABC):
+    """One bidirectional MAVLink connection. Transports implement the four underscore methods."""
+
+    #: True when each received chunk is a complete unit (UDP datagram, zenoh sample): a frame cut
+    #: off at its end is truncated. False for byte streams (TCP), where it continues later.
+    datagram = True
+
+    def __init__(
+        self,
+        url: str,
+        *,
+        source_system: int = DEFAULT_SOURCE_SYSTEM,
+        source_component: int = DEFAULT_SOURCE_COMPONENT,
+        peer_timeout_s: float = DEFAULT_PEER_TIMEOUT_S,
+    ) -> None:
+        self.url = url
+        self.stats = LinkStats()
+        self.peer_timeout_s = float(peer_timeout_s)
+        # packing state (sequence numbers, our ids); separate from the parser's MAVLink object so
+        # that sending never disturbs a half-parsed incoming frame
+        self.mav = mavlink_vamex.MAVLink(None, srcSystem=source_system, srcComponent=source_component)
+        self._parser = FrameParser(mavlink_vamex.MAVLink(None), self.stats)
+        self._last_rx: float | None = None
+        self._closed = False
+
+    # --- transport hooks -------------------------------------------------------------------
+    @abstractmethod
+    def _transmit(self, data: bytes) -> bool:
+        """Hand data to the transport as one unit; False if it could not go anywhere."""
+
+    @abstractmethod
+    def _receive(self, timeout_s: float) -> list[bytes]:
+        """Wait up to timeout_s for data, then return every chunk available without waiting."""
+
+    @abstractmethod
+    def _close(self) -> None:
+        """Release the transport."""
+
+    def _connected(self) -> bool:
+        """Whether a peer is attached now (TCP connection, loopback end open)."""
+        return True
+
+    def ready(self) -> bool:
+        """Whether a send now would reach a peer (zenoh: a matching subscriber exists)."""
+        return self._connected()
+
+    # --- public API ------------------------------------------------------------------------
+    def send(self, data: bytes | bytearray) -> bool:
+        """Send raw bytes (normally whole frames) in one transport operation."""
+        self._check_open()
+        if not data:
+            return True
+        data = bytes(data)
+        if self._transmit(data):
+            self.stats.tx_sends += 1
+            self.stats.tx_frames += count_frames(data)
+            self.stats.tx_bytes += len(data)
+            return True
+        self.stats.tx_dropped += 1
+        return False
+
+    def pack(self, msgs: Iterable) -> bytes:
+        """Frame messages with this link's system/component ids and sequence numbers."""
+        out = []
+        for m in msgs:
+            out.append(m.pack(self.mav))
+            self.mav.seq = (self.mav.seq + 1) % 256
+        return b"".join(out)
+
+    def send_messages(self, msgs: Iterable) -> bytes:
+        """Pack messages and send them together in ONE send; returns the bytes (e.g. for a tlog)."""
+        data = self.pack(msgs)
+        self.send(data)
+        return data
+
+    def recv(self, timeout_s: float = 0.0) -> list:
+        """Messages received within timeout_s (returns as soon as at least one is there).
+
+        An empty list means nothing valid arrived in time. Never raises on received bytes.
+        """
+        self._check_open()
+        deadline = time.monotonic() + max(0.0, float(timeout_s))
+        while True:
+            remaining = deadline - time.monotonic()
+            chunks = self._receive(max(0.0, remaining))
+            msgs: list = []
+            for chunk in chunks:
+                self.stats.rx_chunks += 1
+                self.stats.rx_bytes += len(chunk)
+                msgs.extend(self._parser.feed(chunk, end_of_datagram=self.datagram))
+            if msgs:
+                self._last_rx = time.monotonic()
+                return msgs
+            if remaining <= 0.0:
+                return msgs
+
+    def wait_ready(self, timeout_s: float) -> bool:
+        """Poll ready() until it holds or timeout_s passes (start-up handshake helper)."""
+        deadline = time.monotonic() + timeout_s
+        while not self.ready():
+            if time.monotonic() >= deadline:
+                return False
+            time.sleep(0.001)
+        return True
+
+    @property
+    def peer_alive(self) -> bool:
+        """A peer is attached and sent a valid frame less than peer_timeout_s ago."""
+        return (
+            not self._closed
+            and self._connected()
+            and self._last_rx is not None
+            and time.monotonic() - self._last_rx < self.peer_timeout_s
+        )
+
+    @property
+    def last_rx_age_s(self) -> float | None:
+        """Seconds since the last valid frame, None if none yet."""
+        return None if self._last_rx is None else time.monotonic() - self._last_rx
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    def close(self) -> None:
+        if not self._closed:
+            self._closed = True
+            self._close()
+
+    def _check_open(self) -> None:
+        if self._closed:
+            raise LinkError(f"link {self.url} is closed")
+
+    def __enter__(self) -> "Link":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def __repr__(self) -> str:
+        return f"<{type(self).__name__} {self.url}{' closed' if self._closed else ''}>"
+
+
+# --- loopback --------------------------------------------------------------------------------
+class _LoopbackPair:
+    def __init__(self) -> None:
+        self.inbox = (queue.SimpleQueue(), queue.SimpleQueue())
+        self.open = [False, False]
+        self.taken = 0
+
+
+_loopbacks: dict[str, _LoopbackPair] = {}
+_loopbacks_lock = threading.Lock()
+
+
+class LoopbackLink(Link):
+    """In-memory link for unit tests; each send is one unit, like a datagram.
+
+    Like a real network, a send while the other end is not open is dropped, not queued.
+    """
+
+    def __init__(self, url: str, name: str, **kw) -> None:
+        super().__init__(url, **kw)
+        with _loopbacks_lock:
+            pair = _loopbacks.setdefault(name, _LoopbackPair())
+            if pair.taken >= 2:
+                raise LinkError(f"loopback:{name} already has two open ends")
+            self._end = pair.taken
+            pair.taken += 1
+            pair.open[self._end] = True
+        self._name = name
+        self._pair = pair
+
+    def _connected(self) -> bool:
+        return self._pair.open[1 - self._end]
+
+    def _transmit(self, data: bytes) -> bool:
+        if not self._pair.open[1 - self._end]:
+            return False
+        self._pair.inbox[1 - self._end].put(data)
+        return True
+
+    def _receive(self, timeout_s: float) -> list[bytes]:
+        inbox = self._pair.inbox[self._end]
+        try:
+            chunks = [inbox.get(timeout=timeout_s) if timeout_s > 0 else inbox.get_nowait()]
+        except queue.Empty:
+            return []
+        while len(chunks) < MAX_CHUNKS_PER_RECV:
+            try:
+                chunks.append(inbox.get_nowait())
+            except queue.Empty:
+                break
+        return chunks
+
+    def _close(self) -> None:
+        with _loopbacks_lock:
+            self._pair.open[self._end] = False
+            if not any(self._pair.open) and _loopbacks.get(self._name) is self._pair:
+                del _loopbacks[self._name]  # both ends closed: the name can be used again
+
+
+# --- URL dispatch ----------------------------------------------------------------------------
+def parse_host_port(rest: str, url: str) -> tuple[str, int]:
+    host, sep, port = rest.rpartition(":")
+    if not sep or not host:
+        raise LinkError(f"{url}: expected HOST:PORT")
+    try:
+        port_i = int(port)
+    except ValueError:
+        raise LinkError(f"{url}: port {port!r} is not a number") from None
+    if not 0 <= port_i <= 65535:
+        raise LinkError(f"{url}: port {port_i} out of range")
+    return host, port_i
+
+
+def open_link(url: str, **kw) -> Link:
+    """Open a link from a connection string (see the module docstring).
+
+    Keyword arguments common to all: source_system, source_component (ids used by pack/
+    send_messages), peer_timeout_s. Transport-specific ones are passed on (zenoh: role,
+    pub_key, sub_key, mode, multicast_scouting, listen, connect, config_file, session, express;
+    tcp: connect_timeout_s, reconnect_interval_s, send_timeout_s).
+    """
+    if url.startswith("zenoh/"):
+        from protocol.link_zenoh import ZenohLink
+
+        return ZenohLink.from_url(url, **kw)
+    scheme, sep, rest = url.partition(":")
+    if not sep:
+        raise LinkError(f"unknown link URL {url!r} (zenoh/..., udpin:, udpout:, tcpin:, tcp:, loopback:)")
+    if scheme == "loopback":
+        if not rest:
+            raise LinkError(f"{url}: expected loopback:NAME")
+        return LoopbackLink(url, rest, **kw)
+    if scheme in ("udpin", "udpout", "udp", "tcpin", "tcp"):
+        from protocol import link_socket
+
+        host, port = parse_host_port(rest, url)
+        if scheme in ("udpin", "udp"):  # pymavlink reads a bare "udp:" as udpin
+            return link_socket.UdpLink(url, host, port, listen=True, **kw)
+        if scheme == "udpout":
+            return link_socket.UdpLink(url, host, port, listen=False, **kw)
+        if scheme == "tcpin":
+            return link_socket.TcpServerLink(url, host, port, **kw)
+        return link_socket.TcpClientLink(url, host, port, **kw)
+    raise LinkError(f"unknown link scheme {scheme!r} in {url!r}")
