@@ -6,7 +6,9 @@ PCA (121):  r~_c = r_c + W [d/dt wo(K_Bal r_xy^RQ) + s_PCA D_Bal v_xy^RQ]   befo
 with W = [[1, 0], [0, 1], [0, 0]] and wo the second-order washout of Fig. 7:
     w'' + 2 zeta w0 w' + w0^2 w = k w0^2 u,  output w'  (band-pass k w0^2 s / (s^2 + 2 zeta w0 s + w0^2))
 The printed sign of the damping term is s = -1 for both; erratum 8 / docs/controller.md derive
-which sign damps in these frames (s = +1 for both, default); the sign is a parameter.
+which sign damps in these frames (the defaults in vehicles/controller.toml); the sign is a
+parameter, and so is PCA's damping velocity. Option pca_washout = false feeds K_Bal r_xy^RQ
+directly instead of the washout's output (to show what the washout is for, Sect. 4.2).
 With the augmentation off the controller does not call these functions at all (bit-for-bit baseline).
 """
 from protocol import jitcache as _jitcache

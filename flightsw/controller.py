@@ -149,7 +149,8 @@ P_JROT = 82        # rotor J_zz [kg m^2], eq. (38)
 P_TMOT = 83        # motor time constant t_PT1 [s], eq. (39)
 P_KTV = 84         # k_T of eq. (46), for the hover rotor speed of the compensation
 P_KMV = 85         # k_M of eq. (47)
-N_PARAM = 86
+P_PCA_WO = 86      # 1: PCA's K_Bal term through the washout (Fig. 7); 0: K_Bal r directly
+N_PARAM = 87
 
 MODE_NONE = 0
 MODE_TVA = 1
@@ -300,6 +301,7 @@ def pack(params: ControllerParams) -> np.ndarray:
     p[P_TMOT] = v.motor_time_constant_s
     p[P_KTV] = v.k_T_N_s2
     p[P_KMV] = v.k_M_Nm_s2
+    p[P_PCA_WO] = 1.0 if o.pca_washout else 0.0
     return p
 
 
@@ -356,6 +358,9 @@ def _rhs(x, p, meas, Rb, rcx, rcy, rcz, yaw_c, xdot, full, sig, u_c):
     if mode == MODE_PCA:
         wo_out_x = x[X_WOD]
         wo_out_y = x[X_WOD + 1]
+        if p[P_PCA_WO] < 0.5:           # no washout: the position error term itself
+            wo_out_x = p[P_PCA_K] * meas[M_RRQ]
+            wo_out_y = p[P_PCA_K + 1] * meas[M_RRQ + 1]
         vdx = meas[M_VRQ]
         vdy = meas[M_VRQ + 1]
         if p[P_PCA_VEL] > 0.5:

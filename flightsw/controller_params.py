@@ -35,6 +35,7 @@ class Options:
     pca_damping_sign: int             # +1 | -1                 (eq. 121, erratum 8)
     pca_damping_velocity: str         # "relative" (v^Q - v^R, printed) | "nominal_reference" (v^Q - v_r,nom)
     yaw_reaction_compensation: bool   # shape the yaw moment for the rotors' spin-up torque (ours)
+    pca_washout: bool                 # PCA's K_Bal term through the washout of Fig. 7 (paper: true)
 
 
 @dataclass(frozen=True)
@@ -260,6 +261,7 @@ def parse_controller_params(data: dict, source: str = "<memory>") -> ControllerP
         "pca_damping_sign": ("integer",),
         "pca_damping_velocity": ("string", PCA_DAMPING_VELOCITIES),
         "yaw_reaction_compensation": ("boolean",),
+        "pca_washout": ("boolean",),
     })
     vehicle = _dataclass_from(rd, rd.table(data, "", "vehicle"), "vehicle", Vehicle, {
         "mass_kg": num, "inertia_kg_m2": ("vector", 3), "g0_m_s2": num, "k_T_N_s2": num,

@@ -17,6 +17,7 @@ import numpy as np
 
 from . import figures
 from flightsw.trajectory import TrajectoryLimits
+from simulator.wind import WindConfig
 
 from .closed_loop import ROOT, RunConfig, run
 
@@ -43,6 +44,7 @@ def claim_figures(log: dict) -> dict:
         "max_abs_ez_m": float(np.abs(e[during, 2]).max()),
         "end_abs_ep_m": float(np.linalg.norm(e[-1])),
         "end_gamma_deg": float(gamma[-1]),
+        "end_abs_off_nominal_m": float(np.linalg.norm(log["r"][-1] - log["r_ref_nominal"][-1])),
         "last10s_gamma_span_deg": float(gamma[last].max() - gamma[last].min()),
         "last10s_max_abs_ep_m": float(np.linalg.norm(e[last], axis=1).max()),
         "max_rotors_clipped": int(log["rotors_clipped"].max()),
@@ -91,6 +93,11 @@ def variants(base: RunConfig) -> dict[str, RunConfig]:
     v["pca, v^RQ, D_Bal sign +1"] = replace(base, mode="pca", controller_overrides={
         "pca_damping_velocity": "relative", "pca_damping_sign": 1})
     v["tva, D_Bal sign +1"] = replace(base, mode="tva", controller_overrides={"tva_damping_sign": 1})
+    # Sect. 4.2: PCA's washout under a steady wind
+    east = WindConfig(steady_ned_m_s=(0.0, 2.0, 0.0))
+    v["pca, 2 m/s east wind"] = replace(base, mode="pca", wind=east)
+    v["pca, 2 m/s east wind, no washout"] = replace(base, mode="pca", wind=east,
+                                                    controller_overrides={"pca_washout": False})
     # the yaw pre-compensator for the rotors' spin-up torque, at 250 Hz control (docs/controller.md)
     for m in CONFIGS:
         v[f"{m}, 250 Hz control"] = replace(base, mode=m, control_rate_hz=250.0)
@@ -119,11 +126,13 @@ def results_markdown(figs: dict[str, dict], fig_dir_rel: str) -> str:
                    f"{'yes' if pp['settles'] else 'no'} |")
     out += ["", "## Every change from the paper, measured", "",
             "| variant | lost | min gamma [deg] | max abs e_x [m] | max abs e_y [m] | abs e_p at end [m] | "
-            "gamma at end [deg] | gamma span, last 10 s [deg] | max rotors clipped | max T^R [N] |",
-            "|---|---|---|---|---|---|---|---|---|---|"]
+            "abs(r - r_r,nominal) at end [m] | gamma at end [deg] | gamma span, last 10 s [deg] | "
+            "max rotors clipped | max T^R [N] |",
+            "|---|---|---|---|---|---|---|---|---|---|---|"]
     for name, f in figs.items():
         out.append(f"| {name} | {'yes' if f['lost'] else 'no'} | {_fmt(f['min_gamma_deg'], 1)} | "
                    f"{_fmt(f['max_abs_ex_m'])} | {_fmt(f['max_abs_ey_m'])} | {_fmt(f['end_abs_ep_m'], 3)} | "
+                   f"{_fmt(f['end_abs_off_nominal_m'], 3)} | "
                    f"{_fmt(f['end_gamma_deg'], 1)} | {_fmt(f['last10s_gamma_span_deg'], 2)} | "
                    f"{f['max_rotors_clipped']} | {_fmt(f['max_thrust_integrator_N'])} |")
     out += ["", "## Why ours differs from the paper", ""] + discussion(figs) + ["", "## Figures", ""]
@@ -182,6 +191,10 @@ def discussion(figs: dict[str, dict]) -> list[str]:
         "without it all three configurations are lost (the thrust integrator winds up to "
         f"{f['none, unramped command, no thrust saturation']['max_thrust_integrator_N']:.0f} N, all six "
         "rotors clip, the balloon ends below the rotor plane).",
+        "- **Washout (Sect. 4.2)**: in a steady 2 m/s east wind PCA ends "
+        f"{f['pca, 2 m/s east wind']['end_abs_off_nominal_m']:.3f} m from the nominal reference; with the "
+        "K_Bal term fed directly (no washout) "
+        f"{f['pca, 2 m/s east wind, no washout']['end_abs_off_nominal_m']:.2f} m, as the paper argues.",
         "- **Yaw spin-up compensation** (docs/controller.md): at 1 kHz control it changes nothing measurable; "
         "at 250 Hz without it the baseline and TVA are lost and PCA swings by "
         f"{f['pca, 250 Hz, no yaw compensation']['last10s_gamma_span_deg']:.1f} deg.",

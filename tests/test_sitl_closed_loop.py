@@ -95,3 +95,18 @@ def test_claims_b_and_c_where_they_hold(digital8):
         assert figs[m]["max_abs_ex_m"] < 0.25 and figs[m]["max_abs_ey_m"] < 0.6, m
     assert figs["tva"]["max_abs_ey_m"] < 2.0
     assert figs["tva"]["max_abs_ex_m"] > 2 * max(figs["none"]["max_abs_ex_m"], figs["pca"]["max_abs_ex_m"])
+
+
+def test_pca_washout_removes_the_steady_error_in_steady_wind():
+    """Sect. 4.2: in a steady 2 m/s wind the balloon hangs downwind; PCA's K_Bal term through the
+    washout leaves no steady position error, fed directly it pulls the vehicle off its command."""
+    from simulator.wind import WindConfig
+    end_error = {}
+    for washout in (True, False):
+        log = run(RunConfig(mode="pca", mission=ROOT / "missions" / "hover_15m.plan", t_end_s=150.0,
+                            wind=WindConfig(steady_ned_m_s=(0.0, 2.0, 0.0)), log_rate_hz=10.0,
+                            controller_overrides={"pca_washout": washout}))
+        assert np.linalg.norm((log["r_balloon"] - log["r"])[-1, :2]) > 0.5    # balloon downwind
+        end_error[washout] = np.linalg.norm((log["r"] - log["r_ref_nominal"])[-1])
+    assert end_error[True] < 0.01
+    assert end_error[False] > 0.3
