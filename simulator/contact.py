@@ -15,7 +15,7 @@ def contact_forces(rx, ry, rz, vx, vy, vz, wx, wy, wz, R, p):
     """Sum of leg forces in I and their moment about R in B."""
     fx = fy = fz = 0.0
     mx = my = mz = 0.0
-    if p[P.CONTACT_ON] == 0.0:
+    if p[P.CONTACT_ON] == 0.0 or rz + p[P.LEG_REACH] < 0.0:   # off, or every leg in the air
         return fx, fy, fz, mx, my, mz
     for i in range(int(p[P.N_LEGS])):
         lx = p[P.LEGS + 3 * i]

@@ -22,7 +22,8 @@ MU_FR, K_N, C_N, N_LEGS, LEGS = 57, 58, 59, 60, 61   # legs: up to 8 x (x, y, z)
 # switches (1 on, 0 off) used by tests that isolate effects
 DRAG_ON, ROPE_DAMP_ON, CONTACT_ON, ROPE_ON = 85, 86, 87, 88
 QUAT_GAIN = 89                          # norm-keeping gain of the quaternion kinematics [1/s]
-N_PARAMS = 90
+LEG_REACH = 90                          # largest |leg| [m]: no leg can touch while z < -LEG_REACH
+N_PARAMS = 91
 MAX_LEGS = 8
 
 
@@ -62,6 +63,7 @@ def pack(vp: VehicleParams, *, drag=True, rope_damping=True, contact=True, rope=
     p[MU_FR], p[K_N], p[C_N], p[N_LEGS] = c.friction_N_s_m, c.normal_stiffness_N_m, c.normal_damping_N_s_m, len(c.legs_body_m)
     for i, leg in enumerate(c.legs_body_m):
         p[LEGS + 3 * i: LEGS + 3 * i + 3] = leg
+    p[LEG_REACH] = max(math.sqrt(sum(v * v for v in leg)) for leg in c.legs_body_m)
     p[DRAG_ON], p[ROPE_DAMP_ON] = float(drag), float(rope_damping)
     p[CONTACT_ON], p[ROPE_ON] = float(contact), float(rope)
     p[QUAT_GAIN] = quat_gain
