@@ -12,7 +12,7 @@ from . import param_layout as P
 
 @njit(cache=True, error_model="numpy")
 def contact_forces(rx, ry, rz, vx, vy, vz, wx, wy, wz, R, p):
-    """Sum of leg forces in I and their moment about R in B."""
+    """Sum of leg forces in I and their moment about R in B (R: row-major 9-tuple B -> I)."""
     fx = fy = fz = 0.0
     mx = my = mz = 0.0
     if p[P.CONTACT_ON] == 0.0 or rz + p[P.LEG_REACH] < 0.0:   # off, or every leg in the air
@@ -21,16 +21,16 @@ def contact_forces(rx, ry, rz, vx, vy, vz, wx, wy, wz, R, p):
         lx = p[P.LEGS + 3 * i]
         ly = p[P.LEGS + 3 * i + 1]
         lz = p[P.LEGS + 3 * i + 2]
-        depth = rz + R[2, 0] * lx + R[2, 1] * ly + R[2, 2] * lz
+        depth = rz + R[6] * lx + R[7] * ly + R[8] * lz
         if depth <= 0.0:
             continue
         # leg velocity in B: omega x l, eq. (33)
         cx = wy * lz - wz * ly
         cy = wz * lx - wx * lz
         cz = wx * ly - wy * lx
-        lvx = vx + R[0, 0] * cx + R[0, 1] * cy + R[0, 2] * cz
-        lvy = vy + R[1, 0] * cx + R[1, 1] * cy + R[1, 2] * cz
-        lvz = vz + R[2, 0] * cx + R[2, 1] * cy + R[2, 2] * cz
+        lvx = vx + R[0] * cx + R[1] * cy + R[2] * cz
+        lvy = vy + R[3] * cx + R[4] * cy + R[5] * cz
+        lvz = vz + R[6] * cx + R[7] * cy + R[8] * cz
         normal = p[P.K_N] * depth + p[P.C_N] * lvz
         if normal < 0.0:
             normal = 0.0
@@ -41,9 +41,9 @@ def contact_forces(rx, ry, rz, vx, vy, vz, wx, wy, wz, R, p):
         fy += gy
         fz += gz
         # moment l x (R^T F), eq. (31)
-        bx = R[0, 0] * gx + R[1, 0] * gy + R[2, 0] * gz
-        by = R[0, 1] * gx + R[1, 1] * gy + R[2, 1] * gz
-        bz = R[0, 2] * gx + R[1, 2] * gy + R[2, 2] * gz
+        bx = R[0] * gx + R[3] * gy + R[6] * gz
+        by = R[1] * gx + R[4] * gy + R[7] * gz
+        bz = R[2] * gx + R[5] * gy + R[8] * gz
         mx += ly * bz - lz * by
         my += lz * bx - lx * bz
         mz += lx * by - ly * bx

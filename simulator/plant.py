@@ -19,7 +19,7 @@ from .contact import contact_forces
 from .params import VehicleParams
 from .propulsion import forces_moments, rotor_command, rotor_speed_rate
 from .rope import rope_angles, rope_tension
-from .rotation import dcm_from_quat
+from .rotation import dcm_tuple
 
 
 @njit(cache=True, error_model="numpy")
@@ -35,11 +35,10 @@ def derivative_into(x, w_cmd, wind, p, out, scratch):
 
     scratch is a float array of at least 15, so the hot path allocates nothing.
     """
-    R = scratch[:9].reshape((3, 3))
     q0, q1, q2, q3 = x[S.Q], x[S.Q + 1], x[S.Q + 2], x[S.Q + 3]
     qn2 = q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3
     inv = 1.0 / math.sqrt(qn2)
-    dcm_from_quat(q0 * inv, q1 * inv, q2 * inv, q3 * inv, R)   # rotation of the normalised q
+    R = dcm_tuple(q0 * inv, q1 * inv, q2 * inv, q3 * inv)   # rotation of the normalised q
     rx, ry, rz = x[S.R], x[S.R + 1], x[S.R + 2]
     vx, vy, vz = x[S.V], x[S.V + 1], x[S.V + 2]
     wx, wy, wz = x[S.W], x[S.W + 1], x[S.W + 2]
@@ -61,9 +60,9 @@ def derivative_into(x, w_cmd, wind, p, out, scratch):
     fby = 0.0
     if p[P.DRAG_ON] != 0.0:
         ax, ay, az = vx - wind[0], vy - wind[1], vz - wind[2]
-        abx = R[0, 0] * ax + R[1, 0] * ay + R[2, 0] * az
-        aby = R[0, 1] * ax + R[1, 1] * ay + R[2, 1] * az
-        abz = R[0, 2] * ax + R[1, 2] * ay + R[2, 2] * az
+        abx = R[0] * ax + R[3] * ay + R[6] * az
+        aby = R[1] * ax + R[4] * ay + R[7] * az
+        abz = R[2] * ax + R[5] * ay + R[8] * az
         q_dyn = 0.5 * rho * p[P.S_REF] * math.sqrt(abx * abx + aby * aby + abz * abz)
         fbx += q_dyn * p[P.CDX] * abx
         fby += q_dyn * p[P.CDY] * aby
@@ -85,9 +84,9 @@ def derivative_into(x, w_cmd, wind, p, out, scratch):
     out[S.R] = vx
     out[S.R + 1] = vy
     out[S.R + 2] = vz
-    out[S.V] = (R[0, 0] * fbx + R[0, 1] * fby + R[0, 2] * fbz + cfx + tension * ex) / m
-    out[S.V + 1] = (R[1, 0] * fbx + R[1, 1] * fby + R[1, 2] * fbz + cfy + tension * ey) / m
-    out[S.V + 2] = (R[2, 0] * fbx + R[2, 1] * fby + R[2, 2] * fbz + cfz + tension * ez) / m + g
+    out[S.V] = (R[0] * fbx + R[1] * fby + R[2] * fbz + cfx + tension * ex) / m
+    out[S.V + 1] = (R[3] * fbx + R[4] * fby + R[5] * fbz + cfy + tension * ey) / m
+    out[S.V + 2] = (R[6] * fbx + R[7] * fby + R[8] * fbz + cfz + tension * ez) / m + g
 
     # attitude kinematics: q_dot = 1/2 q (x) (0, omega), plus a norm-keeping term
     k = p[P.QUAT_GAIN] * (1.0 - qn2)
@@ -189,10 +188,9 @@ def initial_state(vp: VehicleParams) -> np.ndarray:
 
 
 def dcm(q) -> np.ndarray:
-    R = np.empty((3, 3))
+    """3x3 rotation B -> I of a (normalised) quaternion."""
     q = np.asarray(q, dtype=float) / np.linalg.norm(q)
-    dcm_from_quat(q[0], q[1], q[2], q[3], R)
-    return R
+    return np.array(dcm_tuple(q[0], q[1], q[2], q[3])).reshape(3, 3)
 
 
 def rope_outputs(x, p):

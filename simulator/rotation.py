@@ -6,17 +6,11 @@ from numba import njit
 
 
 @njit(cache=True, error_model="numpy")
-def dcm_from_quat(q0, q1, q2, q3, R):
-    """Fill R (3x3) with the rotation B -> I of a unit quaternion."""
-    R[0, 0] = q0 * q0 + q1 * q1 - q2 * q2 - q3 * q3
-    R[0, 1] = 2.0 * (q1 * q2 - q0 * q3)
-    R[0, 2] = 2.0 * (q1 * q3 + q0 * q2)
-    R[1, 0] = 2.0 * (q1 * q2 + q0 * q3)
-    R[1, 1] = q0 * q0 - q1 * q1 + q2 * q2 - q3 * q3
-    R[1, 2] = 2.0 * (q2 * q3 - q0 * q1)
-    R[2, 0] = 2.0 * (q1 * q3 - q0 * q2)
-    R[2, 1] = 2.0 * (q2 * q3 + q0 * q1)
-    R[2, 2] = q0 * q0 - q1 * q1 - q2 * q2 + q3 * q3
+def dcm_tuple(q0, q1, q2, q3):
+    """Rotation B -> I of a unit quaternion as a row-major 9-tuple (kept in registers)."""
+    return (q0 * q0 + q1 * q1 - q2 * q2 - q3 * q3, 2.0 * (q1 * q2 - q0 * q3), 2.0 * (q1 * q3 + q0 * q2),
+            2.0 * (q1 * q2 + q0 * q3), q0 * q0 - q1 * q1 + q2 * q2 - q3 * q3, 2.0 * (q2 * q3 - q0 * q1),
+            2.0 * (q1 * q3 - q0 * q2), 2.0 * (q2 * q3 + q0 * q1), q0 * q0 - q1 * q1 - q2 * q2 + q3 * q3)
 
 
 def quat_from_euler(roll, pitch, yaw):
