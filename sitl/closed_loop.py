@@ -22,6 +22,7 @@ from protocol.missions import load_mission
 from simulator import plant
 from simulator import state_layout as S
 from simulator.rope import rope_tension
+from simulator.rotation import dcm_tuple
 from simulator.params import DEFAULT_VEHICLE, VehicleParams, load_vehicle
 from simulator.wind import Wind, WindConfig
 
@@ -71,11 +72,11 @@ def _plant_log_into(x, p_plant, row):
     dz = x[S.RB + 2] - x[S.R + 2]
     q0, q1, q2, q3 = x[S.Q], x[S.Q + 1], x[S.Q + 2], x[S.Q + 3]
     n = math.sqrt(q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3)
-    q0, q1, q2, q3 = q0 / n, q1 / n, q2 / n, q3 / n
+    R = dcm_tuple(q0 / n, q1 / n, q2 / n, q3 / n)
     # d in B = R^T d (eq. 13)
-    bx = (q0*q0 + q1*q1 - q2*q2 - q3*q3) * dx + 2*(q1*q2 + q0*q3) * dy + 2*(q1*q3 - q0*q2) * dz
-    by = 2*(q1*q2 - q0*q3) * dx + (q0*q0 - q1*q1 + q2*q2 - q3*q3) * dy + 2*(q2*q3 + q0*q1) * dz
-    bz = 2*(q1*q3 + q0*q2) * dx + 2*(q2*q3 - q0*q1) * dy + (q0*q0 - q1*q1 - q2*q2 + q3*q3) * dz
+    bx = R[0] * dx + R[3] * dy + R[6] * dz
+    by = R[1] * dx + R[4] * dy + R[7] * dz
+    bz = R[2] * dx + R[5] * dy + R[8] * dz
     row[L_GAMMA] = math.atan2(-bz, math.sqrt(bx * bx + by * by))     # eq. (15)
     row[L_CHI] = math.atan2(by, bx)
     t, length, _, _, _ = rope_tension(dx, dy, dz, x[S.VB] - x[S.V], x[S.VB + 1] - x[S.V + 1],
