@@ -1,0 +1,341 @@
+"""The simulator's side of the lockstep exchange (docs/processes.md, "vamex-sim"), without I/O.
+
+``Lockstep`` holds the plant state at the current exchange time t_k, the encoded state message
+pair for t_k, and the counters of everything the flight software sent. The shell
+(simulator/process.py) owns the link, the clocks and the signals and drives it:
+
+    ls = Lockstep(vp, vehicle_id=1, period_us=4000)
+    link.send_messages(ls.state_messages())      # HIL_STATE_QUATERNION + ROPE_STATE for t_k
+    for msg in link.recv(timeout):                # until ls.has_command, re-sending on timeouts
+        link.send_messages(ls.handle(msg))        # replies (COMMAND_ACK), usually none
+    ls.step()                                     # hold u_c over [t_k, t_k + period], t_(k+1)
+
+The plant keeps its full double-precision state; only the messages are quantised. Time is
+integer microseconds, physics is RK4 at 1 ms, the exchange period a multiple of it.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import asdict, dataclass
+
+import numpy as np
+from numba import njit
+
+from protocol import codec
+from protocol import mavlink_vamex as mv
+from protocol.geodesy import GeodeticOrigin
+
+from . import param_layout as P
+from . import plant
+from . import state_layout as S
+from .atmosphere import gravity
+from .params import VehicleParams
+from .rope import rope_tension
+from .wind import Wind, WindConfig
+
+PHYSICS_DT_US = 1000                  # 1 kHz RK4, always
+SIM_COMPONENT = mv.MAV_COMP_ID_USER1  # 25: "the simulator" of vehicle N
+MIN_PERIOD_US, MAX_PERIOD_US = 1000, 10000   # exchange rate 1000 .. 100 Hz
+
+# layout of the output vector of outputs_into
+O_ACC = 0        # specific force in B [m/s^2], 3
+O_D = 3          # r^RQ = r^Q - r^R, NED [m], 3
+O_DV = 6         # v^RQ, NED [m/s], 3
+O_LENGTH = 9     # rope length [m]
+O_TENSION = 10   # rope tension [N]
+O_GAMMA = 11     # rope elevation gamma [rad] (eq. 15)
+O_CHI = 12       # rope azimuth chi [rad] (eq. 15)
+N_OUT = 13
+N_AUX = 2 * S.N_STATE   # derivative, derivative scratch (>= 21)
+
+
+def period_from_rate(rate_hz: float) -> int:
+    """Exchange period in us for a rate in Hz; ValueError unless it is a whole number of 1 ms
+    physics steps between 100 and 1000 Hz."""
+    if not (isinstance(rate_hz, (int, float)) and math.isfinite(rate_hz) and rate_hz > 0):
+        raise ValueError(f"rate {rate_hz!r} Hz is not a positive number")
+    period = 1e6 / rate_hz
+    period_us = int(round(period))
+    if abs(period - period_us) > 1e-6 or period_us % PHYSICS_DT_US:
+        raise ValueError(f"rate {rate_hz:g} Hz gives a period of {period:g} us, not a multiple of the "
+                         f"{PHYSICS_DT_US} us physics step (100, 125, 200, 250, 500 or 1000 Hz)")
+    if not MIN_PERIOD_US <= period_us <= MAX_PERIOD_US:
+        raise ValueError(f"rate {rate_hz:g} Hz outside 100..1000 Hz")
+    return period_us
+
+
+def origin_of(vp: VehicleParams) -> GeodeticOrigin:
+    """The I-frame origin: the take-off point of the vehicle file's [site] on its Mars ellipsoid."""
+    return GeodeticOrigin(lat_deg=vp.site.latitude_deg, lon_deg=vp.site.longitude_deg,
+                          h_m=vp.site.takeoff_height_m, a=vp.mars.semi_major_axis_m,
+                          e2=vp.mars.eccentricity_sq)
+
+
+# --- compiled: outputs and one exchange of physics -------------------------------------------
+@njit(cache=True, error_model="numpy")
+def outputs_into(x, u_c, wind, p, out, aux):
+    """What the simulator reports at state x: the specific force in B for the held command u_c
+    and wind (plant.specific_force_body) and the rope telemetry (plant.rope_outputs)."""
+    xd = aux[0:S.N_STATE]
+    scratch = aux[S.N_STATE:2 * S.N_STATE]
+    w_cmd = scratch[15:21]
+    plant.rotor_commands_into(u_c, p, w_cmd)
+    plant.derivative_into(x, w_cmd, wind, p, xd, scratch)
+    g = gravity(p[P.H0] - x[S.R + 2], p)
+    q0, q1, q2, q3 = x[S.Q], x[S.Q + 1], x[S.Q + 2], x[S.Q + 3]
+    inv = 1.0 / math.sqrt(q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3)
+    q0, q1, q2, q3 = q0 * inv, q1 * inv, q2 * inv, q3 * inv
+    # rotation B -> I of the normalised q (rows of R_IB); R^T maps I -> B
+    r00, r01, r02 = q0 * q0 + q1 * q1 - q2 * q2 - q3 * q3, 2.0 * (q1 * q2 - q0 * q3), 2.0 * (q1 * q3 + q0 * q2)
+    r10, r11, r12 = 2.0 * (q1 * q2 + q0 * q3), q0 * q0 - q1 * q1 + q2 * q2 - q3 * q3, 2.0 * (q2 * q3 - q0 * q1)
+    r20, r21, r22 = 2.0 * (q1 * q3 - q0 * q2), 2.0 * (q2 * q3 + q0 * q1), q0 * q0 - q1 * q1 - q2 * q2 + q3 * q3
+    ax, ay, az = xd[S.V], xd[S.V + 1], xd[S.V + 2] - g
+    out[O_ACC] = r00 * ax + r10 * ay + r20 * az      # R^T (a - g): what an accelerometer at R reads
+    out[O_ACC + 1] = r01 * ax + r11 * ay + r21 * az
+    out[O_ACC + 2] = r02 * ax + r12 * ay + r22 * az
+    dx, dy, dz = x[S.RB] - x[S.R], x[S.RB + 1] - x[S.R + 1], x[S.RB + 2] - x[S.R + 2]
+    dvx, dvy, dvz = x[S.VB] - x[S.V], x[S.VB + 1] - x[S.V + 1], x[S.VB + 2] - x[S.V + 2]
+    tension, length, _, _, _ = rope_tension(dx, dy, dz, dvx, dvy, dvz, p)
+    bx = r00 * dx + r10 * dy + r20 * dz
+    by = r01 * dx + r11 * dy + r21 * dz
+    bz = r02 * dx + r12 * dy + r22 * dz
+    out[O_D], out[O_D + 1], out[O_D + 2] = dx, dy, dz
+    out[O_DV], out[O_DV + 1], out[O_DV + 2] = dvx, dvy, dvz
+    out[O_LENGTH] = length
+    out[O_TENSION] = tension
+    out[O_GAMMA] = math.atan2(-bz, math.sqrt(bx * bx + by * by))   # rope.rope_angles, eq. (15)
+    out[O_CHI] = math.atan2(by, bx)
+
+
+@njit(cache=True, error_model="numpy")
+def advance_into(x, u_c, winds, p, dt, work, out, aux, x_row, u_row, w_row):
+    """One exchange: log (x, u_c, winds) into the rows, hold u_c over len(winds) RK4 steps of dt
+    (winds[s] over step s), then write the outputs at the new state (held u_c, last wind)."""
+    for j in range(x.shape[0]):
+        x_row[j] = x[j]
+    for j in range(6):
+        u_row[j] = u_c[j]
+    n = winds.shape[0]
+    for s in range(n):
+        for j in range(3):
+            w_row[s, j] = winds[s, j]
+        plant.rk4_steps_into(x, u_c, winds[s], p, dt, 1, work)
+    outputs_into(x, u_c, winds[n - 1], p, out, aux)
+
+
+# --- the lockstep state machine ---------------------------------------------------------------
+@dataclass
+class Counters:
+    exchanges: int = 0      # steps taken (answers accepted)
+    resends: int = 0        # states sent again for want of an answer (counted by the shell)
+    stale: int = 0          # controls for a time we are not waiting for and never sent
+    duplicates: int = 0     # controls for an exchange already answered
+    refused: int = 0        # controls for t_k with NaN/inf or out-of-range values
+    not_lockstep: int = 0   # controls for t_k without flags bit 0
+    other_system: int = 0   # controls from a system other than the vehicle's
+    disarmed: int = 0       # exchanges held at zero because the answer was not armed
+    commands: int = 0       # COMMAND_LONG to (N, 25) answered
+    ignored: int = 0        # messages of other types (heartbeats, anything unexpected)
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+_HIL_CONTROLS = mv.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS
+_COMMAND_LONG = mv.MAVLINK_MSG_ID_COMMAND_LONG
+SHUTDOWN = "shutdown command"
+
+
+class Lockstep:
+    """Plant state at t_k plus the bookkeeping of the exchange for t_k (see module docstring).
+
+    State: ``t_us`` (t_k), ``x`` (plant state at t_k, float64[25], the plant's own numbers),
+    ``u_held`` (command held over the last step), ``has_command`` / ``u_next`` (the accepted
+    answer for t_k), ``stop_reason`` (set by a shutdown command), ``counters``.
+    """
+
+    def __init__(self, vp: VehicleParams, *, vehicle_id: int = 1, period_us: int = 4000,
+                 wind: WindConfig | None = None, end_time_us: int | None = None,
+                 log: bool = True, p: np.ndarray | None = None) -> None:
+        if period_us % PHYSICS_DT_US or not MIN_PERIOD_US <= period_us <= MAX_PERIOD_US:
+            raise ValueError(f"period {period_us} us is not a multiple of {PHYSICS_DT_US} us in "
+                             f"{MIN_PERIOD_US}..{MAX_PERIOD_US}")
+        if not 1 <= vehicle_id <= 255:
+            raise ValueError(f"vehicle id {vehicle_id} outside 1..255 (a MAVLink system id)")
+        self.vp = vp
+        self.vehicle_id = int(vehicle_id)
+        self.period_us = int(period_us)
+        self.n_sub = self.period_us // PHYSICS_DT_US
+        self.end_time_us = end_time_us
+        self.p = plant.pack(vp) if p is None else p      # packed once
+        self.origin = origin_of(vp)
+        self.omega_max = vp.propulsion.rpm_max * math.pi / 30.0
+        self.wind_cfg = wind or WindConfig()
+        self._wind = Wind(self.wind_cfg, PHYSICS_DT_US * 1e-6)
+        self._winds = np.empty((self.n_sub, 3))
+        self._winds[:] = self._wind.steady    # stays so when the wind is steady
+        self._zero = np.zeros(6)
+
+        self.t0_us = 0
+        self.t_us = 0
+        self.x = plant.initial_state(vp)
+        self.u_held = np.zeros(6)
+        self.u_next = np.zeros(6)
+        self.has_command = False
+        self.stop_reason: str | None = None
+        self.counters = Counters()
+        self.first_refusal: str | None = None
+        self.time_plant_s = 0.0   # in the compiled step (RK4 + outputs)
+        self.time_codec_s = 0.0   # encoding the state, decoding the commands
+
+        self._work = np.empty((6, S.N_STATE))
+        self._out = np.empty(N_OUT)
+        self._aux = np.empty(N_AUX)
+        outputs_into(self.x, self.u_held, self._winds[0], self.p, self._out, self._aux)
+
+        # truth log: rows (x, u_c, winds) of every exchange, preallocated (grown if no end time)
+        self._log = log
+        if log and end_time_us is not None:
+            rows = min(max(1, -(-end_time_us // self.period_us)), 1 << 20)   # grown beyond
+        else:
+            rows = 4096 if log else 1
+        self._alloc_rows(rows)
+        self._rows = 0
+        self._msgs = self._encode()
+
+    # --- truth log -----------------------------------------------------------------------
+    def _alloc_rows(self, n: int) -> None:
+        old = getattr(self, "_log_x", None)
+        x = np.empty((n, S.N_STATE))
+        u = np.empty((n, 6))
+        w = np.empty((n, self.n_sub, 3))
+        if old is not None:
+            k = self._rows
+            x[:k], u[:k], w[:k] = self._log_x[:k], self._log_u[:k], self._log_w[:k]
+        self._log_x, self._log_u, self._log_w = x, u, w
+
+    def truth(self) -> dict:
+        """Arrays of the truth log: t_us (K) int64, x (K, 25) the plant state at each t_k, u_c
+        (K, 6) the command held over [t_k, t_k + period] (rad^2/s^2), wind (K, n_sub, 3) the
+        wind of each physics step of it (NED, m/s); t_final_us, x_final (state now)."""
+        k = self._rows if self._log else 0
+        return {
+            "t_us": self.t0_us + self.period_us * np.arange(k, dtype=np.int64),
+            "x": self._log_x[:k].copy(),
+            "u_c": self._log_u[:k].copy(),
+            "wind": self._log_w[:k].copy(),
+            "t_final_us": np.int64(self.t_us),
+            "x_final": self.x.copy(),
+            "period_us": np.int64(self.period_us),
+            "physics_dt_us": np.int64(PHYSICS_DT_US),
+            "vehicle_id": np.int64(self.vehicle_id),
+        }
+
+    # --- messages out --------------------------------------------------------------------
+    def _encode(self):
+        t0 = time.perf_counter()
+        xs = self.x.tolist()
+        o = self._out.tolist()
+        hil = codec.encode_hil_state(self.t_us, xs[S.R:S.R + 3], xs[S.V:S.V + 3], xs[S.Q:S.Q + 4],
+                                     xs[S.W:S.W + 3], o[O_ACC:O_ACC + 3], self.origin)
+        rope = codec.encode_rope_state(self.t_us, o[O_D:O_D + 3], o[O_DV:O_DV + 3], o[O_LENGTH],
+                                       o[O_TENSION], o[O_GAMMA], o[O_CHI])
+        self.time_codec_s += time.perf_counter() - t0
+        return [hil, rope]
+
+    def state_messages(self) -> list:
+        """HIL_STATE_QUATERNION and ROPE_STATE for t_k (the same objects on every re-send)."""
+        return self._msgs
+
+    def heartbeat(self, status: int = mv.MAV_STATE_ACTIVE):
+        return mv.MAVLink_heartbeat_message(mv.MAV_TYPE_GENERIC, mv.MAV_AUTOPILOT_INVALID, 0, 0, status, 3)
+
+    def is_flight_software_heartbeat(self, msg) -> bool:
+        """HEARTBEAT of the vehicle's system from a component other than the simulator's."""
+        return (msg.get_type() == "HEARTBEAT" and msg.get_srcSystem() == self.vehicle_id
+                and msg.get_srcComponent() != SIM_COMPONENT)
+
+    @property
+    def end_reached(self) -> bool:
+        return self.end_time_us is not None and self.t_us >= self.end_time_us
+
+    # --- messages in ---------------------------------------------------------------------
+    def handle(self, msg) -> list:
+        """Take one received message; returns the messages to send in reply (maybe none)."""
+        mid = msg.get_msgId()
+        if mid == _HIL_CONTROLS:
+            self._controls(msg)
+            return []
+        if mid == _COMMAND_LONG:
+            return self._command(msg)
+        self.counters.ignored += 1
+        return []
+
+    def _controls(self, msg) -> None:
+        c = self.counters
+        if msg.get_srcSystem() != self.vehicle_id:
+            c.other_system += 1
+            return
+        t = msg.time_usec
+        if t != self.t_us or self.has_command:
+            if self.t0_us <= t <= self.t_us and (t - self.t0_us) % self.period_us == 0:
+                c.duplicates += 1      # an exchange already answered
+            else:
+                c.stale += 1
+            return
+        if not msg.flags & codec.LOCKSTEP_FLAG:
+            c.not_lockstep += 1
+            return
+        t0 = time.perf_counter()
+        try:
+            dec = codec.decode_actuator_controls(msg, self.omega_max)
+        except codec.CodecError as exc:
+            c.refused += 1
+            if self.first_refusal is None:
+                self.first_refusal = f"t = {t} us: {exc}"
+            return
+        finally:
+            self.time_codec_s += time.perf_counter() - t0
+        if dec["armed"]:
+            self.u_next[:] = dec["u_c"]
+        else:
+            self.u_next[:] = self._zero
+            c.disarmed += 1
+        self.has_command = True
+
+    def _command(self, msg) -> list:
+        if msg.target_system != self.vehicle_id or msg.target_component != SIM_COMPONENT:
+            self.counters.ignored += 1
+            return []
+        self.counters.commands += 1
+        if msg.command == mv.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN and msg.param1 == 2.0:
+            result = mv.MAV_RESULT_ACCEPTED
+            self.stop_reason = SHUTDOWN
+        else:
+            result = mv.MAV_RESULT_UNSUPPORTED
+        return [mv.MAVLink_command_ack_message(msg.command, result, 0, 0, msg.get_srcSystem(),
+                                               msg.get_srcComponent())]
+
+    # --- physics -------------------------------------------------------------------------
+    def step(self) -> None:
+        """Hold the accepted command over [t_k, t_k + period] (n_sub RK4 steps), then t_(k+1)."""
+        if not self.has_command:
+            raise RuntimeError(f"no accepted command for t = {self.t_us} us")
+        if not self._wind.constant:
+            for s in range(self.n_sub):
+                self._winds[s] = self._wind.sample()
+        k = self._rows if self._log else 0
+        if k >= self._log_x.shape[0]:
+            self._alloc_rows(2 * self._log_x.shape[0])
+        t0 = time.perf_counter()
+        advance_into(self.x, self.u_next, self._winds, self.p, PHYSICS_DT_US * 1e-6, self._work,
+                     self._out, self._aux, self._log_x[k], self._log_u[k], self._log_w[k])
+        self.time_plant_s += time.perf_counter() - t0
+        if self._log:
+            self._rows += 1
+        self.u_held, self.u_next = self.u_next, self.u_held
+        self.has_command = False
+        self.t_us += self.period_us
+        self.counters.exchanges += 1
+        self._msgs = self._encode()
