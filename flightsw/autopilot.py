@@ -1,0 +1,589 @@
+"""The whole flight-software step as one pure object: HIL state in, actuator command out.
+
+    ap = Autopilot(load_controller_params(), config, limits, rate_hz=250)
+    out = ap.step(hil_state_quaternion_msg, rope_state_msg)   # -> HIL_ACTUATOR_CONTROLS message
+    ap.arm(hil_fresh=True); ap.start_mission(); ap.hold(); ap.land(); ap.set_mission(mission)
+
+No I/O and no clock: time is the simulator's time_usec; whether HIL data is "fresh" (a wall-clock
+notion) is told by the caller. Messages in and out are pymavlink message objects; the shell
+(flightsw/process.py) packs and sends them.
+
+Per state (lockstep, docs/processes.md):
+* a state with the time_usec already answered is answered from the cache, never stepped twice;
+* time going backwards means a new simulator: the autopilot resets to DISARMED (and
+  --autostart arms and starts again, so every run of a scenario is the same);
+* the controller of flightsw/controller.py is stepped when t_k reaches the next control instant
+  (fixed rate); states in between get the held command;
+* a state that does not decode (NaN/inf, out of range, not a unit quaternion) never reaches the
+  controller: the last good command is held, the state counted and reported (STATUSTEXT);
+* motors are zero unless armed; armed on the ground (before take-off, after touchdown) the
+  controller state is re-initialised from the measurement every step (no windup on the ground)
+  and the rotors get the idle command of vehicles/autopilot.toml;
+* from take-off on, the trajectory generator (flightsw/trajectory.py) gives r_c, started at the
+  current position (on the ground: the measured one; in the air: the last command).
+
+Commands (arm, takeoff, mission start, hold, land) change the mode at once; what they do to the
+pilot command is applied at the next control step, so the flight depends on simulated time only.
+"""
+from __future__ import annotations
+
+import math
+import struct
+from dataclasses import dataclass
+
+import numpy as np
+
+from protocol import mavlink_vamex as mav
+from protocol.codec import LOCKSTEP_FLAG
+from protocol.geodesy import MARS_ORIGIN, GeodeticOrigin, geodetic_to_ned
+from protocol.missions import (DEFAULT_LIMITS, MAV_CMD_NAV_TAKEOFF, Home, LocalItem, Mission,
+                               ValidationLimits, to_local)
+
+from . import controller as C
+from .autopilot_config import AutopilotConfig
+from .controller_params import ControllerParams
+from .modes import (ARMED_MODES, FLYING_MODES, GROUND_MODES, Event, Mode, px4_mode_name,
+                    transition)
+from .trajectory import TrajectoryGenerator, TrajectoryLimits
+
+# MAV_RESULT / MAV_SEVERITY numbers (common.xml)
+ACCEPTED = mav.MAV_RESULT_ACCEPTED
+TEMPORARILY_REJECTED = mav.MAV_RESULT_TEMPORARILY_REJECTED
+DENIED = mav.MAV_RESULT_DENIED
+SEV_CRITICAL = mav.MAV_SEVERITY_CRITICAL
+SEV_ERROR = mav.MAV_SEVERITY_ERROR
+SEV_WARNING = mav.MAV_SEVERITY_WARNING
+SEV_NOTICE = mav.MAV_SEVERITY_NOTICE
+SEV_INFO = mav.MAV_SEVERITY_INFO
+
+# MISSION_CURRENT.mission_state (MISSION_STATE enum)
+MISSION_STATE_NO_MISSION = 1
+MISSION_STATE_NOT_STARTED = 2
+MISSION_STATE_ACTIVE = 3
+MISSION_STATE_PAUSED = 4
+MISSION_STATE_COMPLETE = 5
+
+_F6 = struct.Struct("<6f")
+_ZEROS10 = [0.0] * 10
+_ZERO_CONTROLS = [0.0] * 16
+_ARMED_FLAG = mav.MAV_MODE_FLAG_SAFETY_ARMED
+_NAN = math.nan
+
+
+def _decimal_power(n: int) -> bool:
+    """1, 10, 100, ...: report repeated faults at these counts only."""
+    while n >= 10 and n % 10 == 0:
+        n //= 10
+    return n == 1
+
+
+@dataclass
+class AutopilotStats:
+    exchanges: int = 0          # states answered (including re-sent and bad ones)
+    steps: int = 0              # control steps
+    resent: int = 0             # re-sent states answered from the cache
+    bad_states: int = 0         # states that did not decode: held command
+    bad_outputs: int = 0        # controller outputs that were not finite: held command
+    rope_missing: int = 0       # states without a ROPE_STATE of the same time: last rope used
+    time_resets: int = 0        # simulated time went backwards (new simulator)
+    time_jumps: int = 0         # simulated time jumped forward by more than time_jump_s
+
+
+class Autopilot:
+    """Flight modes, mission, trajectory and controller state of one vehicle (see module doc)."""
+
+    def __init__(self, controller_params: ControllerParams, config: AutopilotConfig | None = None,
+                 limits: TrajectoryLimits | None = None, *, rate_hz: float = 250.0,
+                 origin: GeodeticOrigin = MARS_ORIGIN, home: Home | None = None,
+                 validation_limits: ValidationLimits = DEFAULT_LIMITS, autostart: bool = False,
+                 mission: Mission | None = None):
+        if not (isinstance(rate_hz, (int, float)) and 100.0 <= rate_hz <= 1000.0):
+            raise ValueError(f"control rate must be 100..1000 Hz, got {rate_hz!r}")
+        self.period_us = int(round(1e6 / rate_hz))
+        self.rate_hz = 1e6 / self.period_us
+        self.config = config or AutopilotConfig()
+        self.limits = limits or TrajectoryLimits(ground_z_m=-0.2)
+        self.origin = origin
+        self.home = home or Home(origin.lat_deg, origin.lon_deg, origin.h_m)
+        self.validation_limits = validation_limits
+        self.autostart = bool(autostart)
+        self.params = controller_params
+        self.p = C.pack(controller_params)
+        self.w2 = controller_params.vehicle.omega_sq_max
+        self._set_idle()
+        self.meas = np.zeros(C.N_MEAS)
+        self.x = np.zeros(C.N_STATE)
+        self.u = np.zeros(6)
+        self.sig = np.zeros(C.N_SIGNAL)
+        self._nav = (0.0,) * 13
+        self._rel = (0.0,) * 6
+        self._rope_ok = False
+        self.r_c = np.zeros(3)
+        self.v_c = np.zeros(3)
+        self.stats = AutopilotStats()
+        self.events: list[tuple[int, str]] = []      # (MAV_SEVERITY, text) for STATUSTEXT
+        self.reached: list[int] = []                 # MISSION_ITEM_REACHED seqs not yet sent
+        self.mission_changed = False                 # MISSION_CURRENT to send at once
+        self.mode = Mode.DISARMED
+        self.mission: Mission | None = None
+        self._local: tuple[LocalItem, ...] = ()
+        self.mission_current = 0
+        self.gen: TrajectoryGenerator | None = None
+        self._gen_is_mission = False
+        self._ops: list[tuple] = []
+        self._reset_run()
+        if mission is not None:
+            ok, reason = self.set_mission(mission)
+            if not ok:
+                raise ValueError(reason)
+
+    # ------------------------------------------------------------------ run state
+    def _set_idle(self) -> None:
+        idle = float(self.config.idle_command)
+        self._idle_controls = list(_F6.unpack(_F6.pack(*([idle] * 6)))) + _ZEROS10
+        # thrust the controller's model attributes to the idle command: T^R starts there (87)
+        v = self.params.vehicle
+        self._idle_thrust = len(v.rotor_spin) * v.k_T_N_s2 * idle * self.w2
+
+    def _reset_run(self) -> None:
+        """State of one simulator run: nothing received yet."""
+        self.t_us: int | None = None        # time of the last good state
+        self._t_last: int | None = None
+        self._next_ctrl: int | None = None
+        self._interval = 0
+        self._controls = _ZERO_CONTROLS
+        self._out = None                    # the last answer (cache for re-sent states)
+        self._ground_us = 0
+        self._touch_us = 0
+        self.hil = None                     # last good HIL_STATE_QUATERNION (telemetry)
+        self.rope = None                    # last good ROPE_STATE (telemetry)
+        self._warned_slow = False
+
+    @property
+    def armed(self) -> bool:
+        return self.mode in ARMED_MODES
+
+    @property
+    def flying(self) -> bool:
+        return self.mode in FLYING_MODES
+
+    @property
+    def has_state(self) -> bool:
+        return self.t_us is not None
+
+    @property
+    def controls(self) -> list[float]:
+        """controls[0..15] of the last answer."""
+        return list(self._controls)
+
+    def _event(self, severity: int, text: str) -> None:
+        self.events.append((severity, text))
+
+    def drain_events(self) -> list[tuple[int, str]]:
+        ev, self.events = self.events, []
+        return ev
+
+    # ------------------------------------------------------------------ lockstep
+    def step(self, hil, rope=None):
+        """Answer one simulator state (HIL_STATE_QUATERNION + ROPE_STATE of the same time_usec).
+
+        Returns the HIL_ACTUATOR_CONTROLS message (time_usec = the state's). rope None: the
+        simulator sent no rope message for this time; the last one is used (counted)."""
+        st = self.stats
+        st.exchanges += 1
+        t = hil.time_usec
+        if t == self._t_last and self._out is not None:
+            st.resent += 1
+            return self._out
+        fault = self._decode_into(hil, rope if (rope is not None and rope.time_usec == t) else None)
+        if fault is not None:
+            st.bad_states += 1
+            if _decimal_power(st.bad_states):
+                self._event(SEV_ERROR, f"bad HIL state #{st.bad_states}: {fault}"[:200])
+            return self._answer(t)
+        last = self._t_last
+        if last is not None:
+            if t < last:
+                st.time_resets += 1
+                self._event(SEV_WARNING, f"sim time went back {last / 1e6:.3f}->{t / 1e6:.3f} s: reset")
+                self.reset()
+                last = None
+            elif t - last > self.config.time_jump_s * 1e6:
+                st.time_jumps += 1
+                self._event(SEV_WARNING, f"sim time jumped {last / 1e6:.3f}->{t / 1e6:.3f} s")
+                self._next_ctrl = t
+            else:
+                self._interval = t - last
+        meas = self.meas
+        meas[0:13] = self._nav
+        if self._rope_ok:
+            meas[13:19] = self._rel
+            self.rope = rope
+        else:
+            st.rope_missing += 1
+            if _decimal_power(st.rope_missing):
+                self._event(SEV_WARNING, f"no ROPE_STATE for t={t} (#{st.rope_missing}): last used")
+        self.hil = hil
+        self._t_last = t
+        self.t_us = t
+        if last is None and self.autostart:
+            self._autostart()
+        if self._next_ctrl is None or t >= self._next_ctrl:
+            self._control_step(t)
+        return self._answer(t)
+
+    def _decode_into(self, hil, rope) -> str | None:
+        """The measurement of this state into self._nav (13) and self._rel (6), or the reason it
+        cannot be used. Bit for bit what protocol.codec.decode_hil_state / decode_rope_state give
+        (same geodesy call, same divisions; tests/test_fsw_autopilot.py checks it), without
+        their numpy overhead; rejects what they reject, and a quaternion that is not a unit one."""
+        try:
+            q = hil.attitude_quaternion
+            q0, q1, q2, q3 = float(q[0]), float(q[1]), float(q[2]), float(q[3])
+            wx, wy, wz = float(hil.rollspeed), float(hil.pitchspeed), float(hil.yawspeed)
+            lat, lon = hil.lat, hil.lon
+            if not math.isfinite(q0 + q1 + q2 + q3 + wx + wy + wz):
+                return "attitude or rates not finite"
+            if not (-900_000_000 <= lat <= 900_000_000 and -1_800_000_000 <= lon <= 1_800_000_000):
+                return f"lat/lon out of range: {lat}, {lon}"
+            qn = q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3
+            if not 0.81 < qn < 1.21:             # |q| within 0.9..1.1
+                return f"quaternion norm {math.sqrt(qn):.3g} is not 1"
+            x, y, z = geodetic_to_ned(lat / 1e7, lon / 1e7, hil.alt / 1e3, self.origin).tolist()
+            self._nav = (x, y, z, hil.vx / 100.0, hil.vy / 100.0, hil.vz / 100.0, q0, q1, q2, q3, wx, wy, wz)
+            self._rope_ok = False
+            if rope is not None:
+                rel = (float(rope.x), float(rope.y), float(rope.z), float(rope.vx), float(rope.vy), float(rope.vz))
+                if not math.isfinite(sum(rel) + rope.length + rope.tension + rope.gamma + rope.chi):
+                    return "ROPE_STATE not finite"
+                if rope.length < 0.0:
+                    return f"ROPE_STATE.length is negative: {rope.length}"
+                self._rel = rel
+                self._rope_ok = True
+        except (AttributeError, TypeError, IndexError, ValueError, OverflowError) as e:
+            return f"undecodable: {e!r}"
+        return None
+
+    def _answer(self, t: int):
+        flag = _ARMED_FLAG if self.mode in ARMED_MODES else 0
+        out = mav.MAVLink_hil_actuator_controls_message(t, self._controls, flag, LOCKSTEP_FLAG)
+        if t == self._t_last:
+            self._out = out
+        return out
+
+    def _dt_us(self) -> int:
+        iv = self._interval
+        per = self.period_us
+        if iv <= 0:
+            return per
+        n = -(-per // iv)
+        dt = n * iv
+        if dt > 10_000 and not self._warned_slow:
+            self._warned_slow = True
+            self._event(SEV_WARNING, f"sim exchanges every {iv} us: control at {1e6 / dt:.0f} Hz")
+        return dt
+
+    def _control_step(self, t: int) -> None:
+        dt_us = self._dt_us()
+        self._next_ctrl = t + self.period_us
+        self.stats.steps += 1
+        if self._ops:
+            self._apply_ops(t)
+        mode = self.mode
+        if mode == Mode.DISARMED:
+            self._controls = _ZERO_CONTROLS
+            return
+        if mode == Mode.ARMED or mode == Mode.LANDED:
+            self.x[:] = C.init_state_packed(self.p, self.meas, self._idle_thrust)
+            self._controls = self._idle_controls
+            self._ground_us += dt_us
+            limit = (self.config.disarm_after_landing_s if mode == Mode.LANDED
+                     else self.config.disarm_preflight_s)
+            if limit > 0.0 and self._ground_us >= limit * 1e6:
+                why = "landed" if mode == Mode.LANDED else "no take-off"
+                self._change(Event.DISARM_TIMEOUT, f"auto-disarmed ({why} for {limit:g} s)")
+                self._controls = _ZERO_CONTROLS
+            return
+        gen = self.gen
+        out = gen.step_us(dt_us)
+        self.r_c[:] = out.r_c
+        self.v_c[:] = out.v_c
+        u = self.u
+        C.controller_step_into(self.x, self.p, self.meas, self.r_c, 0.0, dt_us * 1e-6, u, self.sig)
+        uc = u.tolist()
+        if math.isfinite(sum(uc)):
+            w2 = self.w2      # controls = omega_c^2 / omega_max^2 in [0, 1], float32 (as codec.encode_actuator_controls)
+            self._controls = list(_F6.unpack(_F6.pack(*[min(max(v / w2, 0.0), 1.0) for v in uc]))) + _ZEROS10
+        else:
+            self.stats.bad_outputs += 1
+            if _decimal_power(self.stats.bad_outputs):
+                self._event(SEV_CRITICAL, f"controller output not finite (#{self.stats.bad_outputs}): held")
+        if self._gen_is_mission:
+            if out.reached:
+                self.reached.extend(out.reached)
+            if out.item_index != self.mission_current:
+                self.mission_current = out.item_index
+                self.mission_changed = True
+        mode = self.mode
+        if mode == Mode.TAKEOFF and gen.complete:
+            self._change(Event.TAKEOFF_DONE, "take-off complete")
+        elif mode == Mode.MISSION and gen.complete and not gen.landed:
+            self._change(Event.MISSION_DONE, "mission complete")
+            self.mission_changed = True
+        elif (mode == Mode.LAND or mode == Mode.MISSION) and gen.landed:
+            self._land_detector(dt_us)
+
+    def _land_detector(self, dt_us: int) -> None:
+        cfg = self.config
+        m = self.meas
+        speed = math.sqrt(m[3] * m[3] + m[4] * m[4] + m[5] * m[5])
+        if abs(m[2] - self.limits.ground_z_m) < cfg.land_detect_height_m and speed < cfg.land_detect_speed_m_s:
+            self._touch_us += dt_us
+        else:
+            self._touch_us = 0
+        if self._touch_us >= cfg.land_detect_time_s * 1e6:
+            if self._gen_is_mission and self.gen.complete:
+                self.mission_current = 0          # a finished mission starts again at item 0
+                self.mission_changed = True
+            self._change(Event.TOUCHDOWN, "touchdown")
+
+    # ------------------------------------------------------------------ pilot command
+    def _start_position(self, from_ground: bool) -> tuple[float, float, float]:
+        if from_ground or self.gen is None:
+            return (float(self.meas[0]), float(self.meas[1]), float(self.meas[2]))
+        return (float(self.r_c[0]), float(self.r_c[1]), float(self.r_c[2]))
+
+    def _apply_ops(self, t: int) -> None:
+        ops, self._ops = self._ops, []
+        for op in ops:
+            kind = op[0]
+            if kind in ("takeoff", "mission") and op[2]:
+                # leaving the ground: the controller starts from this measurement (Sect. 3.1.4),
+                # its thrust integrator at what the rotors give now (idle, or 0.1 N at rest)
+                thrust = self._idle_thrust if self._controls is self._idle_controls else 0.0
+                self.x[:] = C.init_state_packed(self.p, self.meas, thrust)
+            if kind == "takeoff":
+                items = [LocalItem(0, MAV_CMD_NAV_TAKEOFF, (_NAN, _NAN, op[1]))]
+                self.gen = TrajectoryGenerator(items, self.limits, self._start_position(op[2]), t)
+                self._gen_is_mission = False
+            elif kind == "mission":
+                first = op[1]
+                items = self._local[first:]
+                self.gen = TrajectoryGenerator(items, self.limits, self._start_position(op[2]), t)
+                self._gen_is_mission = True
+                if items and items[0].seq != self.mission_current:
+                    self.mission_current = items[0].seq
+                    self.mission_changed = True
+            elif kind == "resume":
+                if self.gen is not None:
+                    self.gen.resume()
+            elif kind in ("hold", "land"):
+                if self.gen is None:
+                    self.gen = TrajectoryGenerator((), self.limits, self._start_position(True), t)
+                    self._gen_is_mission = False
+                if kind == "hold":
+                    self.gen.hold()
+                else:
+                    self.gen.land()
+            self._touch_us = 0
+
+    # ------------------------------------------------------------------ modes
+    def _change(self, event: Event, why: str = "") -> tuple[bool, str]:
+        new, reason = transition(self.mode, event)
+        if new is None:
+            return False, reason
+        old = self.mode
+        if new != old:
+            self.mode = new
+            if new in (Mode.ARMED, Mode.LANDED):
+                self._ground_us = 0
+            if new == Mode.DISARMED:
+                self._controls = _ZERO_CONTROLS
+                self.gen = None
+                self._gen_is_mission = False
+                self._ops = []
+            text = f"{px4_mode_name(new)} {new.name}"
+            if why:
+                text += f": {why}"
+            self._event(SEV_INFO, text)
+        return True, ""
+
+    def _command(self, event: Event, result_if_refused: int = TEMPORARILY_REJECTED,
+                 why: str = "") -> tuple[int, str]:
+        ok, reason = self._change(event, why)
+        if not ok:
+            self._event(SEV_WARNING, f"{event.name.lower()} refused: {reason}")
+            return result_if_refused, reason
+        return ACCEPTED, ""
+
+    def _refuse(self, result: int, what: str, reason: str) -> tuple[int, str]:
+        self._event(SEV_WARNING, f"{what} refused: {reason}")
+        return result, reason
+
+    def reset(self) -> None:
+        """A new simulator run: disarm, forget the time base and the pilot command."""
+        self._change(Event.RESET, "new simulator run")
+        self.gen = None
+        self._gen_is_mission = False
+        self._ops = []
+        self.mission_current = 0
+        self.mission_changed = True
+        self._reset_run()
+
+    def _autostart(self) -> None:
+        res, why = self.arm(hil_fresh=True)
+        if res == ACCEPTED:
+            res, why = self.start_mission()
+        if res != ACCEPTED:
+            self._event(SEV_ERROR, f"autostart failed: {why}")
+
+    def arm(self, hil_fresh: bool, force: bool = False) -> tuple[int, str]:
+        if self.mode in ARMED_MODES:
+            return ACCEPTED, "already armed"
+        if not hil_fresh or not self.has_state:
+            return self._refuse(TEMPORARILY_REJECTED, "arming", "no HIL data (simulator not running)")
+        return self._command(Event.ARM, why="forced" if force else "")
+
+    def disarm(self, force: bool = False) -> tuple[int, str]:
+        if self.mode == Mode.DISARMED:
+            return ACCEPTED, "already disarmed"
+        if force and self.mode in FLYING_MODES:
+            self._event(SEV_CRITICAL, "force disarm in flight: motors off")
+            return self._command(Event.FORCE_DISARM, why="forced")
+        return self._command(Event.DISARM)
+
+    def takeoff(self, altitude_rel_m: float | None = None) -> tuple[int, str]:
+        alt = self.config.takeoff_altitude_m if altitude_rel_m is None else float(altitude_rel_m)
+        lim = self.validation_limits
+        if not (math.isfinite(alt) and 0.0 < alt <= lim.max_rel_alt_m):
+            return self._refuse(DENIED, "take-off", f"altitude {alt:g} m not in (0, {lim.max_rel_alt_m:g}]")
+        if self.mode == Mode.TAKEOFF:
+            return ACCEPTED, "already taking off"
+        from_ground = self.mode in GROUND_MODES
+        res, why = self._command(Event.TAKEOFF, why=f"to {alt:g} m")
+        if res == ACCEPTED:
+            self._ops.append(("takeoff", -alt, from_ground))
+        return res, why
+
+    def _resumable(self) -> bool:
+        g = self.gen
+        return (self._gen_is_mission and g is not None and not g.complete and g.paused is not None
+                and self.mode in FLYING_MODES)
+
+    def start_mission(self, first: int | None = None) -> tuple[int, str]:
+        """Fly the mission: from item `first`, or (None) on from where it was paused."""
+        if self.mission is None:
+            return self._refuse(TEMPORARILY_REJECTED, "mission start", "no mission uploaded")
+        n = len(self.mission.items)
+        if first is not None and not 0 <= first < n:
+            return self._refuse(DENIED, "mission start", f"item {first} not in 0..{n - 1}")
+        if first is None and self._resumable():
+            res, why = self._command(Event.MISSION, why="resumed")
+            if res == ACCEPTED:
+                self._ops.append(("resume",))
+            return res, why
+        if self.mode == Mode.MISSION and first is None:
+            return ACCEPTED, "already flying the mission"
+        from_ground = self.mode in GROUND_MODES
+        start = self.mission_current if first is None else first
+        if not 0 <= start < n:
+            start = 0
+        res, why = self._command(Event.MISSION, why=f"from item {start}")
+        if res == ACCEPTED:
+            self._ops.append(("mission", start, from_ground))
+        return res, why
+
+    def hold(self) -> tuple[int, str]:
+        if self.mode == Mode.HOLD:
+            return ACCEPTED, "already holding"
+        res, why = self._command(Event.HOLD)
+        if res == ACCEPTED:
+            self._ops.append(("hold",))
+        return res, why
+
+    def land(self) -> tuple[int, str]:
+        if self.mode == Mode.LAND:
+            return ACCEPTED, "already landing"
+        res, why = self._command(Event.LAND)
+        if res == ACCEPTED:
+            self._ops.append(("land",))
+        return res, why
+
+    def set_current(self, seq: int) -> tuple[int, str]:
+        """MISSION_SET_CURRENT / DO_SET_MISSION_CURRENT: fly on from item seq."""
+        n = len(self.mission.items) if self.mission is not None else 0
+        if not 0 <= seq < n:
+            return self._refuse(DENIED, "set current item", f"item {seq} not in 0..{n - 1}")
+        self.mission_current = seq
+        self.mission_changed = True
+        if self.mode == Mode.MISSION:
+            self._ops.append(("mission", seq, False))
+        else:
+            self._gen_is_mission = False       # the next start begins at seq
+        return ACCEPTED, ""
+
+    # ------------------------------------------------------------------ mission storage
+    def upload_allowed(self) -> tuple[bool, str]:
+        """A new mission replaces the old one except while it is being flown (MISSION mode)."""
+        if self.mode == Mode.MISSION:
+            return False, "flying the mission: hold or land first"
+        return True, ""
+
+    def set_mission(self, mission: Mission | None) -> tuple[bool, str]:
+        """Swap in a complete, validated mission (None: clear)."""
+        ok, reason = self.upload_allowed()
+        if not ok:
+            return False, reason
+        self.mission = mission if (mission is not None and mission.items) else None
+        self._local = to_local(self.mission) if self.mission is not None else ()
+        self.mission_current = 0
+        self.mission_changed = True
+        self._gen_is_mission = False
+        n = len(self._local)
+        self._event(SEV_INFO, f"mission: {n} items" if n else "mission cleared")
+        return True, ""
+
+    @property
+    def mission_count(self) -> int:
+        return len(self.mission.items) if self.mission is not None else 0
+
+    @property
+    def mission_state(self) -> int:
+        if self.mission is None:
+            return MISSION_STATE_NO_MISSION
+        g = self.gen
+        if not self._gen_is_mission or g is None:
+            return MISSION_STATE_NOT_STARTED
+        if g.complete:
+            return MISSION_STATE_COMPLETE
+        if self.mode == Mode.MISSION and g.paused is None:
+            return MISSION_STATE_ACTIVE
+        return MISSION_STATE_PAUSED
+
+    # ------------------------------------------------------------------ settings
+    def set_controller_params(self, cp: ControllerParams) -> tuple[bool, str]:
+        """Repack the controller parameters. Gains change at any time; anything that changes the
+        structure of the controller (options, saturation, reference models, vehicle model)
+        only on the ground."""
+        old = self.params
+        structural = (cp.options != old.options or cp.thrust_saturation != old.thrust_saturation
+                      or cp.reference_models != old.reference_models or cp.vehicle != old.vehicle)
+        if structural and self.mode in FLYING_MODES:
+            return False, "only on the ground"
+        self.params = cp
+        self.p[:] = C.pack(cp)
+        self.w2 = cp.vehicle.omega_sq_max
+        self._set_idle()
+        return True, ""
+
+    def set_config(self, config: AutopilotConfig) -> tuple[bool, str]:
+        self.config = config
+        self._set_idle()
+        return True, ""
+
+    def set_limits(self, limits: TrajectoryLimits) -> tuple[bool, str]:
+        """New trajectory limits apply to the next take-off, mission start or land."""
+        if limits.ground_z_m != self.limits.ground_z_m and self.mode in FLYING_MODES:
+            return False, "ground height only on the ground"
+        self.limits = limits
+        return True, ""

@@ -1,0 +1,100 @@
+"""vehicles/autopilot.toml -> (AutopilotConfig, TrajectoryLimits), frozen and validated.
+
+The flight software's settings that are not controller gains: take-off altitude, idle command,
+auto-disarm delays, land detector, HIL timeout ([autopilot]), and the limits of the pilot command
+([trajectory], flightsw.trajectory.TrajectoryLimits). Every error names the file and the key.
+"""
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, fields
+from pathlib import Path
+
+from .trajectory import TrajectoryLimits
+
+DEFAULT_AUTOPILOT = Path(__file__).resolve().parent.parent / "vehicles" / "autopilot.toml"
+
+
+class AutopilotConfigError(ValueError):
+    """A flight-software settings file is missing a key or has a bad value."""
+
+
+# name -> (lower bound, upper bound, lower bound inclusive)
+_RANGES = {
+    "takeoff_altitude_m": (0.0, 100.0, False),
+    "idle_command": (0.0, 0.3, True),
+    "disarm_after_landing_s": (0.0, 600.0, True),
+    "disarm_preflight_s": (0.0, 600.0, True),
+    "land_detect_height_m": (0.0, 5.0, False),
+    "land_detect_speed_m_s": (0.0, 5.0, False),
+    "land_detect_time_s": (0.0, 60.0, True),
+    "hil_timeout_s": (0.0, 60.0, False),
+    "time_jump_s": (0.0, 3600.0, False),
+}
+
+
+@dataclass(frozen=True)
+class AutopilotConfig:
+    takeoff_altitude_m: float = 3.0
+    idle_command: float = 0.05
+    disarm_after_landing_s: float = 2.0
+    disarm_preflight_s: float = 10.0
+    land_detect_height_m: float = 0.15
+    land_detect_speed_m_s: float = 0.3
+    land_detect_time_s: float = 1.0
+    hil_timeout_s: float = 0.5
+    time_jump_s: float = 1.0
+
+    def __post_init__(self):
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                raise ValueError(f"{f.name}: expected a number, got {v!r}")
+            v = float(v)
+            object.__setattr__(self, f.name, v)
+            lo, hi, lo_incl = _RANGES[f.name]
+            ok = (v >= lo if lo_incl else v > lo) and v <= hi and math.isfinite(v)
+            if not ok:
+                lo_s = "[" if lo_incl else "("
+                raise ValueError(f"{f.name}: must be in {lo_s}{lo:g}, {hi:g}], got {v!r}")
+
+
+def parse_autopilot_config(data: dict, source: str = "<memory>") -> tuple[AutopilotConfig, TrajectoryLimits]:
+    extra = sorted(set(data) - {"autopilot", "trajectory"})
+    if extra:
+        raise AutopilotConfigError(f"{source}: {extra[0]}: unknown table (allowed: autopilot, trajectory)")
+    for name in ("autopilot", "trajectory"):
+        if name not in data:
+            raise AutopilotConfigError(f"{source}: {name}: missing table")
+        if not isinstance(data[name], dict):
+            raise AutopilotConfigError(f"{source}: {name}: expected a table")
+    ap = data["autopilot"]
+    known = {f.name for f in fields(AutopilotConfig)}
+    for key in ap:
+        if key not in known:
+            raise AutopilotConfigError(f"{source}: autopilot.{key}: unknown key (allowed: {', '.join(sorted(known))})")
+    for key in known:
+        if key not in ap:
+            raise AutopilotConfigError(f"{source}: autopilot.{key}: missing key")
+    try:
+        cfg = AutopilotConfig(**ap)
+    except ValueError as e:
+        raise AutopilotConfigError(f"{source}: autopilot.{e}") from None
+    try:
+        limits = TrajectoryLimits.from_table(data["trajectory"], f"{source}: trajectory")
+    except (ValueError, TypeError) as e:
+        raise AutopilotConfigError(str(e)) from None
+    return cfg, limits
+
+
+def load_autopilot_config(path: str | Path = DEFAULT_AUTOPILOT) -> tuple[AutopilotConfig, TrajectoryLimits]:
+    path = Path(path)
+    try:
+        with open(path, "rb") as f:
+            data = tomllib.load(f)
+    except FileNotFoundError:
+        raise AutopilotConfigError(f"{path}: file not found") from None
+    except tomllib.TOMLDecodeError as e:
+        raise AutopilotConfigError(f"{path}: not valid TOML: {e}") from None
+    return parse_autopilot_config(data, str(path))

@@ -1,0 +1,182 @@
+"""Flight modes of the flight software as an explicit state machine (pure: no I/O, no clock).
+
+    mode = Mode.DISARMED
+    new, reason = transition(mode, Event.ARM)      # new is None when the event is refused
+
+Modes (PX4 custom mode shown to ground stations, MAV_LANDED_STATE):
+
+    DISARMED   motors off                                   AUTO.READY     ON_GROUND
+    ARMED      armed on the ground, waiting for take-off    AUTO.READY     ON_GROUND
+    TAKEOFF    vertical climb to the take-off altitude      AUTO.TAKEOFF   TAKEOFF
+    MISSION    flying the uploaded mission                  AUTO.MISSION   IN_AIR
+    HOLD       braking to a stop, then holding position     AUTO.LOITER    IN_AIR
+    LAND       descending to the ground where it is         AUTO.LAND      LANDING
+    LANDED     touched down, still armed (auto-disarm)      AUTO.LAND      ON_GROUND
+
+Events and where they come from:
+
+    ARM, DISARM, FORCE_DISARM      COMPONENT_ARM_DISARM (400; param2 21196 = force)
+    TAKEOFF                        NAV_TAKEOFF (22), DO_SET_MODE AUTO.TAKEOFF
+    MISSION                        MISSION_START (300), DO_SET_MODE AUTO.MISSION, --autostart
+    HOLD                           NAV_LOITER_UNLIM (17), DO_SET_MODE AUTO.LOITER
+    LAND                           NAV_LAND (21), DO_SET_MODE AUTO.LAND
+    TAKEOFF_DONE, MISSION_DONE     the trajectory generator (take-off altitude reached, mission
+                                   finished without landing: PX4 then loiters)
+    TOUCHDOWN                      the land detector (command on the ground, vehicle on the
+                                   ground and at rest for a while)
+    DISARM_TIMEOUT                 on the ground too long: COM_DISARM_LAND after a landing,
+                                   COM_DISARM_PRFLT after arming without take-off (as PX4)
+    RESET                          a new simulator (time went backwards): back to DISARMED
+
+Every (mode, event) pair not in the table is refused with a reason a ground station can show;
+an event that asks for the mode the vehicle is already in is accepted and changes nothing
+(idempotent commands).
+"""
+from __future__ import annotations
+
+from enum import IntEnum
+
+
+class Mode(IntEnum):
+    DISARMED = 0
+    ARMED = 1
+    TAKEOFF = 2
+    MISSION = 3
+    HOLD = 4
+    LAND = 5
+    LANDED = 6
+
+
+class Event(IntEnum):
+    ARM = 0
+    DISARM = 1
+    FORCE_DISARM = 2
+    TAKEOFF = 3
+    MISSION = 4
+    HOLD = 5
+    LAND = 6
+    TAKEOFF_DONE = 7
+    MISSION_DONE = 8
+    TOUCHDOWN = 9
+    DISARM_TIMEOUT = 10
+    RESET = 11
+
+
+ARMED_MODES = frozenset({Mode.ARMED, Mode.TAKEOFF, Mode.MISSION, Mode.HOLD, Mode.LAND, Mode.LANDED})
+FLYING_MODES = frozenset({Mode.TAKEOFF, Mode.MISSION, Mode.HOLD, Mode.LAND})
+GROUND_MODES = frozenset({Mode.DISARMED, Mode.ARMED, Mode.LANDED})
+
+# --- PX4 custom modes (px4_custom_mode.h): custom_mode = main << 16 | sub << 24 -----------------
+PX4_MAIN_MANUAL = 1
+PX4_MAIN_ALTCTL = 2
+PX4_MAIN_POSCTL = 3
+PX4_MAIN_AUTO = 4
+PX4_MAIN_ACRO = 5
+PX4_MAIN_OFFBOARD = 6
+PX4_MAIN_STABILIZED = 7
+PX4_AUTO_READY = 1
+PX4_AUTO_TAKEOFF = 2
+PX4_AUTO_LOITER = 3
+PX4_AUTO_MISSION = 4
+PX4_AUTO_RTL = 5
+PX4_AUTO_LAND = 6
+
+
+def px4_custom_mode(main: int, sub: int = 0) -> int:
+    """custom_mode of HEARTBEAT / DO_SET_MODE param2,3 the PX4 way."""
+    return (main << 16) | (sub << 24)
+
+
+def px4_split(custom_mode: int) -> tuple[int, int]:
+    """(main mode, sub mode) of a PX4 custom_mode."""
+    return (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF
+
+
+# MAV_LANDED_STATE (common.xml)
+LANDED_STATE_UNDEFINED = 0
+LANDED_STATE_ON_GROUND = 1
+LANDED_STATE_IN_AIR = 2
+LANDED_STATE_TAKEOFF = 3
+LANDED_STATE_LANDING = 4
+
+# mode -> (name, PX4 sub mode of AUTO, landed state)
+MODE_INFO = {
+    Mode.DISARMED: ("DISARMED", PX4_AUTO_READY, LANDED_STATE_ON_GROUND),
+    Mode.ARMED: ("ARMED", PX4_AUTO_READY, LANDED_STATE_ON_GROUND),
+    Mode.TAKEOFF: ("TAKEOFF", PX4_AUTO_TAKEOFF, LANDED_STATE_TAKEOFF),
+    Mode.MISSION: ("MISSION", PX4_AUTO_MISSION, LANDED_STATE_IN_AIR),
+    Mode.HOLD: ("HOLD", PX4_AUTO_LOITER, LANDED_STATE_IN_AIR),
+    Mode.LAND: ("LAND", PX4_AUTO_LAND, LANDED_STATE_LANDING),
+    Mode.LANDED: ("LANDED", PX4_AUTO_LAND, LANDED_STATE_ON_GROUND),
+}
+PX4_SUB_NAMES = {PX4_AUTO_READY: "READY", PX4_AUTO_TAKEOFF: "TAKEOFF", PX4_AUTO_LOITER: "LOITER",
+                 PX4_AUTO_MISSION: "MISSION", PX4_AUTO_RTL: "RTL", PX4_AUTO_LAND: "LAND"}
+
+
+def custom_mode(mode: Mode) -> int:
+    return px4_custom_mode(PX4_MAIN_AUTO, MODE_INFO[mode][1])
+
+
+def px4_mode_name(mode: Mode) -> str:
+    return "AUTO." + PX4_SUB_NAMES[MODE_INFO[mode][1]]
+
+
+def landed_state(mode: Mode) -> int:
+    return MODE_INFO[mode][2]
+
+
+# --- the table ------------------------------------------------------------------------------
+_D, _A, _T, _M, _H, _L, _G = (Mode.DISARMED, Mode.ARMED, Mode.TAKEOFF, Mode.MISSION, Mode.HOLD,
+                              Mode.LAND, Mode.LANDED)
+E = Event
+TRANSITIONS: dict[tuple[Mode, Event], Mode] = {
+    (_D, E.ARM): _A,
+    (_D, E.DISARM): _D, (_D, E.FORCE_DISARM): _D,
+
+    (_A, E.ARM): _A,
+    (_A, E.DISARM): _D, (_A, E.FORCE_DISARM): _D, (_A, E.DISARM_TIMEOUT): _D,
+    (_A, E.TAKEOFF): _T, (_A, E.MISSION): _M,
+
+    (_T, E.ARM): _T, (_T, E.TAKEOFF): _T,
+    (_T, E.TAKEOFF_DONE): _H, (_T, E.HOLD): _H, (_T, E.LAND): _L, (_T, E.MISSION): _M,
+    (_T, E.FORCE_DISARM): _D,
+
+    (_M, E.ARM): _M, (_M, E.MISSION): _M,
+    (_M, E.HOLD): _H, (_M, E.LAND): _L, (_M, E.MISSION_DONE): _H, (_M, E.TOUCHDOWN): _G,
+    (_M, E.FORCE_DISARM): _D,
+
+    (_H, E.ARM): _H, (_H, E.HOLD): _H,
+    (_H, E.MISSION): _M, (_H, E.LAND): _L, (_H, E.FORCE_DISARM): _D,
+
+    (_L, E.ARM): _L, (_L, E.LAND): _L,
+    (_L, E.HOLD): _H, (_L, E.MISSION): _M, (_L, E.TOUCHDOWN): _G, (_L, E.FORCE_DISARM): _D,
+
+    (_G, E.ARM): _G,
+    (_G, E.DISARM): _D, (_G, E.FORCE_DISARM): _D, (_G, E.DISARM_TIMEOUT): _D,
+    (_G, E.TAKEOFF): _T, (_G, E.MISSION): _M,
+}
+for _m in Mode:
+    TRANSITIONS[(_m, E.RESET)] = _D
+del _m, _D, _A, _T, _M, _H, _L, _G
+
+
+def _refusal(mode: Mode, event: Event) -> str:
+    if mode == Mode.DISARMED:
+        return "disarmed: arm first"
+    if event == Event.DISARM and mode in FLYING_MODES:
+        return "in flight: land first (or force)"
+    if event in (Event.TAKEOFF,) and mode in FLYING_MODES:
+        return "already in the air"
+    if event in (Event.HOLD, Event.LAND) and mode in GROUND_MODES:
+        return "on the ground"
+    if event in (Event.TAKEOFF_DONE, Event.MISSION_DONE, Event.TOUCHDOWN, Event.DISARM_TIMEOUT):
+        return f"{event.name} does not apply in {mode.name}"
+    return f"{event.name} not possible in {mode.name}"
+
+
+def transition(mode: Mode, event: Event) -> tuple[Mode | None, str]:
+    """(new mode, '') if the event is allowed in this mode, else (None, reason)."""
+    new = TRANSITIONS.get((Mode(mode), Event(event)))
+    if new is None:
+        return None, _refusal(Mode(mode), Event(event))
+    return new, ""

@@ -1,0 +1,452 @@
+"""vamex-fsw: the flight-software process (thin I/O shell around flightsw.autopilot).
+
+    vamex-fsw [--vehicle-id N] [--sim URL] [--gcs URL ...] [--rate HZ] [--mission FILE --autostart]
+
+Links (protocol/links.py URLs): the simulator on --sim (default zenoh/vamex/N?role=fsw), the
+ground stations on every --gcs (default zenoh/vamex/N?role=fsw-gcs; udpout:HOST:PORT to reach a
+QGroundControl/MAVProxy listening on 14550, udpin:HOST:PORT to be reached, e.g. by MAVSDK;
+--gcs none for no ground station). We send as system N, component 1 (MAV_COMP_ID_AUTOPILOT1).
+
+One thread, one loop: wait for the simulator (at most 5 ms), answer its state at once (the hot
+path: decode, control step, encode, one send), then poll the ground-station links (every 5 ms)
+and run the wall-clock work (every 20 ms: heartbeat, status streams, mission-upload timeouts,
+detection of a lost simulator). Zenoh links with the same session settings share one session.
+See docs/processes.md.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import signal
+import sys
+import time
+from pathlib import Path
+from urllib.parse import parse_qs
+
+import numpy as np
+
+from protocol import mavlink_vamex as mav
+from protocol.links import LinkError, open_link
+from protocol.missions import MissionFileError, load_mission
+
+from . import controller as C
+from .autopilot import Autopilot
+from .autopilot_config import DEFAULT_AUTOPILOT, AutopilotConfigError, load_autopilot_config
+from .commands import CommandHandler
+from .controller_params import DEFAULT_CONTROLLER, ControllerParamsError, load_controller_params
+from .mission_protocol import MissionProtocol
+from .param_protocol import BROADCAST, ParamProtocol
+from .telemetry import HEARTBEAT_INTERVAL_S, SIM, WALL, Streams, Telemetry, statustext
+
+COMPONENT_ID = mav.MAV_COMP_ID_AUTOPILOT1
+ID_HIL_STATE = mav.MAVLINK_MSG_ID_HIL_STATE_QUATERNION
+ID_ROPE_STATE = mav.MAVLINK_MSG_ID_ROPE_STATE
+SIM_WAIT_S = 0.005          # longest wait for the simulator before the ground stations are polled
+GCS_POLL_S = 0.005
+TICK_S = 0.02
+GCS_TIMEOUT_S = 5.0         # a ground station that sent HEARTBEATs is reported lost after this (no failsafe)
+ROPE_WAIT_S = 0.05          # a HIL state whose ROPE_STATE has not come after this is answered alone
+
+MISSION_MSGS = frozenset({"MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_REQUEST_LIST",
+                          "MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_CLEAR_ALL", "MISSION_ACK"})
+PARAM_MSGS = frozenset({"PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET"})
+COMMAND_MSGS = frozenset({"COMMAND_LONG", "COMMAND_INT", "SET_MODE", "MISSION_SET_CURRENT", "TIMESYNC"})
+_SESSION_KEYS = ("mode", "scouting", "multicast", "listen", "connect", "config")
+
+
+def _zenoh_session_key(url: str):
+    """The session-level part of a zenoh URL (links with equal keys share a session)."""
+    if not url.startswith("zenoh/"):
+        return None
+    q = parse_qs(url.partition("?")[2], keep_blank_values=True)
+    return tuple((k, tuple(q[k])) for k in _SESSION_KEYS if k in q)
+
+
+def _flag(value: str, name: str, url: str) -> bool:
+    v = value.strip().lower()
+    if v in ("1", "true", "on", "yes"):
+        return True
+    if v in ("0", "false", "off", "no"):
+        return False
+    raise LinkError(f"{url}: {name}={value!r} is not on/off")
+
+
+def _open_zenoh_session(url: str):
+    import zenoh
+
+    from protocol.link_zenoh import session_config
+    q = parse_qs(url.partition("?")[2], keep_blank_values=True)
+    kw = {}
+    if "mode" in q:
+        kw["mode"] = q["mode"][-1]
+    for key in ("scouting", "multicast"):
+        if key in q:
+            kw["multicast_scouting"] = _flag(q[key][-1], key, url)
+    for key in ("listen", "connect"):
+        if key in q:
+            kw[key] = [ep for v in q[key] for ep in v.split(",") if ep]
+    if "config" in q:
+        kw["config_file"] = q["config"][-1]
+    try:
+        return zenoh.open(session_config(**kw))
+    except Exception as exc:
+        raise LinkError(f"{url}: cannot open zenoh session: {exc}") from None
+
+
+class FlightSoftware:
+    def __init__(self, ap: Autopilot, sim_url: str, gcs_urls: list[str], system_id: int,
+                 verbose: bool = True, keep_timings: bool = False):
+        self.ap = ap
+        self.system_id = system_id
+        self.verbose = verbose
+        self.streams = Streams()
+        self.tm = Telemetry(ap, system_id)
+        self.mp = MissionProtocol(ap, ap.home, ap.validation_limits)
+        self.pp = ParamProtocol(ap)
+        self.ch = CommandHandler(ap, self.tm, self.streams, system_id, COMPONENT_ID)
+        self._sessions: dict = {}
+        self.sim = None
+        self.gcs: list = []
+        self._stop = False
+        self._pending_hil = None
+        self._pending_rope = None
+        self._pending_since = 0.0
+        self._last_out = None
+        self._last_bytes = b""
+        self._hil_wall: float | None = None
+        self._hil_fresh = False
+        self._resets_seen = 0
+        self.gcs_ignored = 0
+        self.gcs_errors = 0
+        self.sim_ignored = 0
+        self.sim_errors = 0
+        self._gcs_heard: dict = {}        # (link, sysid, compid) -> wall time of its last HEARTBEAT
+        self._gcs_lost: set = set()
+        self.work_ns = 0
+        self.work_n = 0
+        self.send_ns = 0
+        self.timings: list[int] | None = [] if keep_timings else None
+        try:
+            self.sim = self._open(sim_url)
+            for url in gcs_urls:
+                self.gcs.append(self._open(url))
+        except Exception:
+            self.close()
+            raise
+
+    # --- links ------------------------------------------------------------------------------
+    def _open(self, url: str):
+        kw = dict(source_system=self.system_id, source_component=COMPONENT_ID)
+        key = _zenoh_session_key(url)
+        if key is not None:
+            if key not in self._sessions:
+                self._sessions[key] = _open_zenoh_session(url)
+            kw["session"] = self._sessions[key]
+        return open_link(url, **kw)
+
+    def close(self) -> None:
+        for link in [self.sim] + self.gcs:
+            if link is not None:
+                try:
+                    link.close()
+                except Exception:
+                    pass
+        for s in self._sessions.values():
+            try:
+                s.close()
+            except Exception:
+                pass
+        self._sessions.clear()
+
+    def stop(self, *_args) -> None:
+        self._stop = True
+
+    def _broadcast(self, msgs: list) -> None:
+        if not msgs:
+            return
+        for link in self.gcs:
+            link.send_messages(msgs)
+
+    def _send_replies(self, link, replies) -> None:
+        direct = [m for to, m in replies if to != BROADCAST]
+        if direct:
+            link.send_messages(direct)
+        self._broadcast([m for to, m in replies if to == BROADCAST])
+
+    def _flush_events(self) -> None:
+        ap = self.ap
+        msgs = []
+        for source in (ap.events, self.mp.events, self.pp.events, self.ch.events):
+            if source:
+                for sev, text in source:
+                    msgs.extend(statustext(sev, text))
+                    if self.verbose:
+                        t = ap.t_us / 1e6 if ap.t_us is not None else float("nan")
+                        print(f"vamex-fsw[{self.system_id}] t={t:.3f}: {text}", file=sys.stderr, flush=True)
+                source.clear()
+        if ap.reached:
+            msgs.extend(mav.MAVLink_mission_item_reached_message(s) for s in ap.reached)
+            ap.reached.clear()
+        if ap.mission_changed:
+            ap.mission_changed = False
+            msgs.append(self.tm.mission_current())
+        self._broadcast(msgs)
+
+    # --- simulator (hot path) -------------------------------------------------------------------
+    def _on_sim(self, msgs, now: float) -> None:
+        try:
+            self._on_sim_messages(msgs, now)
+        except Exception as e:                 # nothing the simulator sends may stop the vehicle
+            self.sim_errors += 1
+            if self.verbose:
+                print(f"vamex-fsw[{self.system_id}]: simulator message ignored: {e!r}", file=sys.stderr, flush=True)
+
+    def _on_sim_messages(self, msgs, now: float) -> None:
+        sysid = self.system_id
+        for m in msgs:
+            mid = m.id
+            if m.get_srcSystem() != sysid:
+                self.sim_ignored += 1
+                continue
+            if mid == ID_HIL_STATE:
+                pr = self._pending_rope
+                if pr is not None and pr.time_usec == m.time_usec:
+                    self._pending_rope = None
+                    self._exchange(m, pr, now)
+                else:
+                    if self._pending_hil is not None:
+                        self._exchange(self._pending_hil, None, now)
+                    self._pending_hil = m
+                    self._pending_since = now
+            elif mid == ID_ROPE_STATE:
+                ph = self._pending_hil
+                if ph is not None and ph.time_usec == m.time_usec:
+                    self._pending_hil = None
+                    self._exchange(ph, m, now)
+                else:
+                    self._pending_rope = m
+            else:
+                self.sim_ignored += 1
+
+    def _exchange(self, hil, rope, now: float) -> None:
+        t0 = time.perf_counter_ns()
+        ap = self.ap
+        out = ap.step(hil, rope)
+        sim = self.sim
+        if out is not self._last_out:
+            self._last_out, self._last_bytes = out, sim.pack((out,))
+        t1 = time.perf_counter_ns()
+        sim.send(self._last_bytes)
+        t2 = time.perf_counter_ns()
+        t = ap.t_us
+        if t is not None and t == hil.time_usec:
+            self._hil_wall = now
+            if not self._hil_fresh:
+                self._set_fresh(True)
+        if ap.stats.time_resets != self._resets_seen:
+            self._resets_seen = ap.stats.time_resets
+            self.streams.reset_sim()
+        if t is not None and t >= self.streams.next_sim_due:
+            due = self.streams.due(SIM, t)
+            self._broadcast([m for m in (self.tm.build(i) for i in due) if m is not None])
+        if ap.events or ap.reached or ap.mission_changed:
+            self._flush_events()
+        t3 = time.perf_counter_ns()
+        self.work_ns += (t1 - t0) + (t3 - t2)
+        self.send_ns += t2 - t1
+        self.work_n += 1
+        if self.timings is not None:
+            self.timings.append((t1 - t0) + (t3 - t2))
+
+    def _set_fresh(self, fresh: bool) -> None:
+        self._hil_fresh = fresh
+        self.tm.hil_fresh = fresh
+        if fresh:
+            self.ap.events.append((mav.MAV_SEVERITY_INFO, "HIL data: simulator connected"))
+        else:
+            self.ap.events.append((mav.MAV_SEVERITY_CRITICAL, "HIL data lost: simulator not answering"))
+        self._broadcast([self.tm.sys_status()])         # the sensor health at once, not at the next 1 Hz
+
+    # --- ground stations ------------------------------------------------------------------
+    def _on_gcs(self, idx: int, link, msgs, now: float) -> None:
+        sysid = self.system_id
+        for m in msgs:
+            try:
+                src, comp = m.get_srcSystem(), m.get_srcComponent()
+                if src == sysid and comp == COMPONENT_ID:
+                    continue
+                tgt = getattr(m, "target_system", 0)
+                if tgt not in (0, sysid):
+                    continue
+                tcomp = getattr(m, "target_component", 0)
+                if tcomp not in (0, COMPONENT_ID):
+                    continue
+                t = m.get_type()
+                if t in MISSION_MSGS:
+                    for _peer, reply in self.mp.handle(m, idx, now):
+                        link.send_messages([reply])
+                elif t in PARAM_MSGS:
+                    self._send_replies(link, self.pp.handle(m))
+                elif t in COMMAND_MSGS:
+                    self._send_replies(link, self.ch.handle(m, now, self._hil_fresh))
+                elif t == "HEARTBEAT" and m.type == mav.MAV_TYPE_GCS:
+                    peer = (idx, src, comp)
+                    if peer in self._gcs_lost:
+                        self._gcs_lost.discard(peer)
+                        self.ap.events.append((mav.MAV_SEVERITY_INFO, f"ground station {src} regained"))
+                    self._gcs_heard[peer] = now
+                else:
+                    self.gcs_ignored += 1      # HEARTBEAT and what this vehicle does not use
+            except Exception as e:             # a malformed message must never stop the vehicle
+                self.gcs_errors += 1
+                if self.verbose:
+                    print(f"vamex-fsw[{sysid}]: ignored {m.get_type()}: {e!r}", file=sys.stderr, flush=True)
+        self._flush_events()
+
+    def _poll_gcs(self, now: float) -> None:
+        for idx, link in enumerate(self.gcs):
+            msgs = link.recv(0.0)
+            if msgs:
+                self._on_gcs(idx, link, msgs, now)
+        errs = self.gcs_errors + self.sim_errors + sum(l.stats.rx_bad_crc + l.stats.rx_unknown + l.stats.rx_truncated
+                                     for l in self.gcs + [self.sim])
+        self.tm.errors_comm = errs
+
+    # --- wall clock -------------------------------------------------------------------------------
+    def _tick(self, now: float) -> None:
+        ap = self.ap
+        if self._pending_hil is not None and now - self._pending_since > ROPE_WAIT_S:
+            ph, self._pending_hil = self._pending_hil, None
+            self._exchange(ph, None, now)
+        for peer, heard in self._gcs_heard.items():
+            if peer not in self._gcs_lost and now - heard > GCS_TIMEOUT_S:
+                self._gcs_lost.add(peer)
+                ap.events.append((mav.MAV_SEVERITY_WARNING, f"ground station {peer[1]} lost (no HEARTBEAT)"))
+        fresh = self._hil_wall is not None and now - self._hil_wall < ap.config.hil_timeout_s
+        if fresh != self._hil_fresh:
+            self._set_fresh(fresh)
+        for peer, reply in self.mp.tick(now):
+            self.gcs[peer].send_messages([reply])
+        if now >= self._next_heartbeat:
+            self._next_heartbeat = max(self._next_heartbeat + HEARTBEAT_INTERVAL_S, now)
+            hb = self.tm.heartbeat()
+            self._broadcast([hb])
+            self.sim.send_messages([hb])
+        due = self.streams.due(WALL, int(now * 1e6))
+        if due:
+            self._broadcast([m for m in (self.tm.build(i) for i in due) if m is not None])
+        self._flush_events()
+
+    # --- loop --------------------------------------------------------------------------------------
+    def run(self, duration_s: float | None = None) -> None:
+        sim = self.sim
+        now = time.monotonic()
+        end = None if duration_s is None else now + duration_s
+        self._next_heartbeat = now
+        next_poll = now
+        next_tick = now
+        while not self._stop:
+            msgs = sim.recv(SIM_WAIT_S)
+            now = time.monotonic()
+            if msgs:
+                self._on_sim(msgs, now)
+            if now >= next_poll:
+                self._poll_gcs(now)
+                next_poll = now + GCS_POLL_S
+            if now >= next_tick:
+                self._tick(now)
+                next_tick = now + TICK_S
+                if end is not None and now >= end:
+                    break
+
+    def summary(self) -> str:
+        st = self.ap.stats
+        n = max(self.work_n, 1)
+        mean = self.work_ns / n / 1000.0
+        s = (f"exchanges {st.exchanges}, control steps {st.steps}, re-sent {st.resent}, bad states "
+             f"{st.bad_states}, time resets {st.time_resets}; per exchange: own work (decode, "
+             f"step, encode, pack, telemetry; not the link's parse) mean {mean:.1f} us")
+        if self.timings:
+            a = np.array(self.timings) / 1000.0
+            s += f", median {np.median(a):.1f} us, p99 {np.percentile(a, 99):.1f} us, max {a.max():.0f} us"
+        return s + f"; transport send mean {self.send_ns / n / 1000.0:.1f} us"
+
+
+def _warm_up(ap: Autopilot) -> None:
+    """Load the compiled controller before the first state arrives (numba's cache)."""
+    meas = C.make_meas(r=(0.0, 0.0, -0.2))
+    x = C.init_state_packed(ap.p, meas, 0.0)
+    u = np.zeros(6)
+    sig = np.zeros(C.N_SIGNAL)
+    C.controller_step_into(x, ap.p, meas, np.array([0.0, 0.0, -0.2]), 0.0, ap.period_us * 1e-6, u, sig)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="vamex-fsw", description="VaMEx flight software (MAVLink, lockstep HIL).")
+    p.add_argument("--vehicle-id", type=int, default=1, help="MAVLink system id N (default 1)")
+    p.add_argument("--sim", default=None, help="simulator link URL (default zenoh/vamex/N?role=fsw)")
+    p.add_argument("--gcs", action="append", default=None,
+                   help="ground-station link URL, repeatable (default zenoh/vamex/N?role=fsw-gcs; 'none' for none)")
+    p.add_argument("--rate", type=float, default=250.0, help="control rate in Hz, 100..1000 (default 250)")
+    p.add_argument("--mission", type=Path, default=None, help="mission file (.plan or QGC WPL 110) to load at start")
+    p.add_argument("--autostart", action="store_true",
+                   help="arm and start the mission at the first simulator state (t = 0), no ground station needed")
+    p.add_argument("--augmentation", choices=("none", "tva", "pca"), default=None,
+                   help="override [options] augmentation of the controller file (AUG_MODE)")
+    p.add_argument("--controller", type=Path, default=DEFAULT_CONTROLLER, help="controller parameter file")
+    p.add_argument("--config", type=Path, default=DEFAULT_AUTOPILOT, help="flight-software settings file")
+    p.add_argument("--duration", type=float, default=None, help="exit after this many wall seconds")
+    p.add_argument("--stats", action="store_true", help="print the own work per exchange at exit")
+    p.add_argument("--quiet", action="store_true", help="do not print status texts on stderr")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    n = args.vehicle_id
+    if not 1 <= n <= 255:
+        print(f"vamex-fsw: --vehicle-id must be 1..255, got {n}", file=sys.stderr)
+        return 2
+    if not (math.isfinite(args.rate) and 100.0 <= args.rate <= 1000.0):
+        print(f"vamex-fsw: --rate must be 100..1000 Hz, got {args.rate}", file=sys.stderr)
+        return 2
+    if args.autostart and args.mission is None:
+        print("vamex-fsw: --autostart needs --mission FILE", file=sys.stderr)
+        return 2
+    try:
+        cp = load_controller_params(args.controller)
+        if args.augmentation is not None:
+            cp = cp.with_options(augmentation=args.augmentation)
+        cfg, limits = load_autopilot_config(args.config)
+        mission = load_mission(args.mission) if args.mission is not None else None
+        ap = Autopilot(cp, cfg, limits, rate_hz=args.rate, autostart=args.autostart, mission=mission)
+    except (ControllerParamsError, AutopilotConfigError, MissionFileError, ValueError) as e:
+        print(f"vamex-fsw: {e}", file=sys.stderr)
+        return 2
+    ap.drain_events()
+    _warm_up(ap)
+    sim_url = args.sim or f"zenoh/vamex/{n}?role=fsw"
+    gcs_urls = args.gcs if args.gcs is not None else [f"zenoh/vamex/{n}?role=fsw-gcs"]
+    gcs_urls = [u for u in gcs_urls if u.lower() != "none"]
+    try:
+        fsw = FlightSoftware(ap, sim_url, gcs_urls, n, verbose=not args.quiet, keep_timings=args.stats)
+    except LinkError as e:
+        print(f"vamex-fsw: {e}", file=sys.stderr)
+        return 1
+    signal.signal(signal.SIGTERM, fsw.stop)
+    signal.signal(signal.SIGINT, fsw.stop)
+    if not args.quiet:
+        what = f", mission {args.mission} ({ap.mission_count} items)" if mission is not None else ""
+        print(f"vamex-fsw[{n}]: sim {sim_url}, gcs {', '.join(gcs_urls) or 'none'}, "
+              f"{ap.rate_hz:g} Hz{what}{', autostart' if args.autostart else ''}", file=sys.stderr, flush=True)
+    try:
+        fsw.run(args.duration)
+    finally:
+        if args.stats:
+            print(f"vamex-fsw[{n}]: {fsw.summary()}", file=sys.stderr, flush=True)
+        fsw.close()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
