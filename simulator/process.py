@@ -143,6 +143,7 @@ class Shell:
         self.t_start_us = ls.t_us
         self.time_send_s = 0.0
         self.time_recv_s = 0.0
+        self.answer_waits_s: list[float] = []     # per exchange: state sent -> its command received
         self.time_pace_s = 0.0
         self.next_heartbeat = 0.0
         self.next_progress = 0.0
@@ -236,6 +237,7 @@ class Shell:
         recv, dispatch, send = link.recv, self._dispatch, self._send
         resend_s, peer_timeout_s = args.resend, args.peer_timeout
         pace = args.speed > 0.0
+        waits = self.answer_waits_s
         self.loop_start = _perf()
         self.next_progress = self.loop_start + args.progress
         try:
@@ -278,6 +280,7 @@ class Shell:
                         send(msgs)
                         ls.counters.resends += 1
                         last = now
+                waits.append(now - first)         # state out -> its command in (transport + fsw)
                 ls.step()
         finally:
             self.loop_end = _perf()
@@ -291,7 +294,12 @@ class Shell:
         n = ls.counters.exchanges
         st = self.link.stats
         own = loop_wall - self.time_recv_s - self.time_send_s - self.time_pace_s - ls.time_plant_s
+        waits = sorted(self.answer_waits_s)
+        wait_median_us = waits[len(waits) // 2] * 1e6 if waits else None
+        wait_p99_us = waits[min(len(waits) - 1, int(0.99 * len(waits)))] * 1e6 if waits else None
         return {
+            "answer_wait_us_median": wait_median_us,
+            "answer_wait_us_p99": wait_p99_us,
             "vehicle_id": ls.vehicle_id,
             "link": self.link.url,
             "stop_reason": self.stop_reason,

@@ -1,0 +1,119 @@
+"""vamex-sitl: fly a mission with separate processes, as a user would.
+
+For each configuration: start vamex-sim and vamex-fsw on a private zenoh bus, fly the mission
+with `vamex-gcs fly` (upload over the mission protocol, arm, start, follow to the end), record a
+tlog, stop every process cleanly whatever happens, plot the tlog and print the claim figures
+read from the tlog alone.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+from .closed_loop import DIGITAL8, ROOT
+from .processes import Bus, ProcessGroup, console, wait_for
+from .results import CONFIGS, LABEL, PAPER
+from .tlog_results import claim_figures_from_tlog
+
+
+def fly_one(mode: str, mission: Path, out: Path, rate: float, speed: float, vehicle_id: int,
+            timeout_s: float, extra_fsw: list[str] | None = None) -> dict:
+    """One flight of separate processes; returns the claim figures and the process summaries."""
+    run_dir = out / mode
+    run_dir.mkdir(parents=True, exist_ok=True)
+    bus = Bus.new(vehicle_id)
+    tlog = run_dir / "flight.tlog"
+    result = {"mode": mode, "tlog": str(tlog)}
+    with ProcessGroup(run_dir) as procs:
+        procs.start("sim", console("vamex-sim") + [
+            "--vehicle-id", str(vehicle_id), "--connect", bus.sim, "--rate", str(rate),
+            "--speed", str(speed), "--truth-log", str(run_dir / "truth.npz"),
+            "--summary-json", str(run_dir / "sim_summary.json"), "--progress", "0", "--wait", "60"])
+        procs.start("fsw", console("vamex-fsw") + [
+            "--vehicle-id", str(vehicle_id), "--sim", bus.fsw_sim, "--gcs", bus.fsw_gcs,
+            "--rate", str(rate), "--augmentation", mode, "--quiet"] + (extra_fsw or []))
+        # a real autopilot refuses to arm before its sensors run: start the ground station once the
+        # simulator has found the flight software and the lockstep is running
+        if not wait_for(lambda: "lockstep running" in procs.log("sim") or procs.procs["sim"].poll() is not None,
+                        120.0):
+            raise RuntimeError(f"{mode}: the simulator did not start its lockstep; logs in {run_dir}")
+        t0 = time.perf_counter()
+        procs.start("gcs", console("vamex-gcs") + [
+            "--connect", bus.gcs, "--vehicle", str(vehicle_id), "--timeout", "30", "--tlog", str(tlog),
+            "fly", str(mission), "--no-progress", "--max-time", str(timeout_s)])
+        code = procs.wait("gcs", timeout_s + 60.0)
+        result["wall_s"] = time.perf_counter() - t0
+        result["gcs_exit"] = code
+        codes = procs.stop_all()
+        result["exit_codes"] = codes
+    if code != 0:
+        raise RuntimeError(f"{mode}: vamex-gcs fly failed (exit {code}); logs in {run_dir}:\n"
+                           + (run_dir / "gcs.log").read_text(errors="replace")[-2000:])
+    try:
+        result["sim_summary"] = json.loads((run_dir / "sim_summary.json").read_text())
+    except (OSError, ValueError):
+        result["sim_summary"] = None
+    result["figures"] = claim_figures_from_tlog(tlog, vehicle_id)
+    return result
+
+
+def plot(tlog: Path, out_dir: Path) -> None:
+    import subprocess
+    subprocess.run(console("vamex-gcs") + ["plot", str(tlog), "--out", str(out_dir)], check=False,
+                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, timeout=300)
+
+
+def table(results: list[dict]) -> str:
+    rows = ["| configuration | min gamma [deg] paper / ours | max abs e_x [m] paper / ours | "
+            "max abs e_y [m] paper / ours | abs e_p at end [m] | gamma at end [deg] | "
+            "gamma span last 10 s [deg] | wall [s] |",
+            "|---|---|---|---|---|---|---|---|"]
+    for r in results:
+        f, p = r["figures"], PAPER[r["mode"]]
+        rows.append(f"| {LABEL[r['mode']]} | ~{p['min_gamma_deg']:.0f} / {f['min_gamma_deg']:.1f} | "
+                    f"~{p['max_ex_m']} / {f['max_abs_ex_m']:.2f} | ~{p['max_ey_m']} / {f['max_abs_ey_m']:.2f} | "
+                    f"{f['end_abs_ep_m']:.3f} | {f['end_gamma_deg']:.1f} | "
+                    f"{f['last10s_gamma_span_deg']:.2f} | {r['wall_s']:.1f} |")
+    return "\n".join(rows)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="vamex-sitl", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--mission", default=str(DIGITAL8), help="mission file (default the digital-8)")
+    ap.add_argument("--augmentation", choices=CONFIGS + ("all",), default="all")
+    ap.add_argument("--rate", type=float, default=250.0, help="lockstep exchange and control rate [Hz]")
+    ap.add_argument("--speed", type=float, default=0.0, help="0 = as fast as possible, S = S x real time")
+    ap.add_argument("--vehicle-id", type=int, default=1)
+    ap.add_argument("--out", default=str(ROOT / "out" / "sitl"), help="directory for tlogs, logs, plots")
+    ap.add_argument("--timeout", type=float, default=900.0, help="give up a flight after this many wall s")
+    ap.add_argument("--no-plots", action="store_true")
+    args = ap.parse_args(argv)
+    out = Path(args.out)
+    modes = CONFIGS if args.augmentation == "all" else (args.augmentation,)
+    results = []
+    try:
+        for mode in modes:
+            print(f"flying {Path(args.mission).name} with {LABEL[mode]} as separate processes ...", flush=True)
+            r = fly_one(mode, Path(args.mission), out, args.rate, args.speed, args.vehicle_id, args.timeout)
+            if not args.no_plots:
+                plot(Path(r["tlog"]), out / mode)
+            results.append(r)
+            print(f"  done in {r['wall_s']:.1f} s wall; tlog {r['tlog']}", flush=True)
+    except KeyboardInterrupt:
+        print("interrupted: all processes stopped", file=sys.stderr)
+        return 130
+    except (RuntimeError, ValueError) as e:
+        print(f"vamex-sitl: {e}", file=sys.stderr)
+        return 1
+    print()
+    print(table(results))
+    (out / "results.json").write_text(json.dumps(results, indent=2, default=str) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

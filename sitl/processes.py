@@ -1,0 +1,137 @@
+"""Start the simulator, flight-software and ground-station processes and always stop them again.
+
+One zenoh bus per vehicle, pinned to loopback endpoints (no multicast scouting), so that parallel
+runs and several vehicles cannot hear each other unless they are meant to.
+"""
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@dataclass(frozen=True)
+class Bus:
+    """The zenoh URLs of one vehicle: the simulator listens, the flight software connects to it
+    and listens for ground stations, which connect to the flight software."""
+
+    vehicle_id: int
+    sim_port: int
+    gcs_port: int
+
+    @classmethod
+    def new(cls, vehicle_id: int = 1) -> "Bus":
+        return cls(vehicle_id, free_port(), free_port())
+
+    def _url(self, role: str, *endpoints: str) -> str:
+        return f"zenoh/vamex/{self.vehicle_id}?role={role}&scouting=off&" + "&".join(endpoints)
+
+    @property
+    def sim(self) -> str:
+        return self._url("sim", f"listen=tcp/127.0.0.1:{self.sim_port}")
+
+    @property
+    def fsw_sim(self) -> str:
+        return self._url("fsw", f"connect=tcp/127.0.0.1:{self.sim_port}")
+
+    @property
+    def fsw_gcs(self) -> str:
+        return self._url("fsw-gcs", f"listen=tcp/127.0.0.1:{self.gcs_port}")
+
+    @property
+    def gcs(self) -> str:
+        return self._url("gcs", f"connect=tcp/127.0.0.1:{self.gcs_port}")
+
+
+def console(name: str) -> list[str]:
+    """Command line of one of the project's console scripts, run by this interpreter."""
+    modules = {"vamex-sim": "simulator.process", "vamex-fsw": "flightsw.process",
+               "vamex-gcs": "groundstation.cli"}
+    return [sys.executable, "-m", modules[name]]
+
+
+class ProcessGroup:
+    """Child processes that are stopped (SIGTERM, then SIGKILL) whatever happens.
+
+    Use as a context manager; each child gets its own session, so a Ctrl-C of the launcher does
+    not reach the children twice, and its output goes to a log file in `log_dir`.
+    """
+
+    def __init__(self, log_dir: Path):
+        self.log_dir = Path(log_dir)
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        self.procs: dict[str, subprocess.Popen] = {}
+        self._files = []
+
+    def start(self, name: str, argv: list[str]) -> subprocess.Popen:
+        out = open(self.log_dir / f"{name}.log", "wb")
+        self._files.append(out)
+        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        p = subprocess.Popen(argv, stdout=out, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                             start_new_session=True, env=env)
+        self.procs[name] = p
+        return p
+
+    def log(self, name: str) -> str:
+        try:
+            return (self.log_dir / f"{name}.log").read_text(errors="replace")
+        except OSError:
+            return ""
+
+    def wait(self, name: str, timeout_s: float) -> int | None:
+        try:
+            return self.procs[name].wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            return None
+
+    def stop(self, name: str, grace_s: float = 10.0) -> int | None:
+        p = self.procs.get(name)
+        if p is None:
+            return None
+        if p.poll() is None:
+            try:
+                os.killpg(p.pid, signal.SIGTERM)
+            except ProcessLookupError:
+                pass
+            try:
+                p.wait(timeout=grace_s)
+            except subprocess.TimeoutExpired:
+                try:
+                    os.killpg(p.pid, signal.SIGKILL)
+                except ProcessLookupError:
+                    pass
+                p.wait(timeout=5.0)
+        return p.returncode
+
+    def stop_all(self) -> dict[str, int | None]:
+        codes = {name: self.stop(name) for name in reversed(list(self.procs))}
+        for f in self._files:
+            f.close()
+        self._files.clear()
+        return codes
+
+    def __enter__(self) -> "ProcessGroup":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.stop_all()
+
+
+def wait_for(predicate, timeout_s: float, interval_s: float = 0.05) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(interval_s)
+    return predicate()
