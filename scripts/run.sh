@@ -1,8 +1,13 @@
 #!/usr/bin/env bash
-# The README's main job: set up, then fly the paper's digital-8 in the three configurations
-# (and the variants that measure every change from the paper) and write the results to out/.
+# The README's main job: set up, then
+#  1. fly the paper's digital-8 as separate processes (vamex-sim + vamex-fsw on a private zenoh
+#     bus, the mission uploaded and flown by `vamex-gcs fly`), in the three configurations:
+#     tlogs, plots and the results table under out/sitl/;
+#  2. fly it in-process in the three configurations and the variants that measure every change
+#     from the paper: out/results.md, out/figures/, out/results.json.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
 mkdir -p out
-exec .venv/bin/vamex-results --out out/results.md --json out/results.json "$@"
+.venv/bin/vamex-sitl --out out/sitl "$@"
+.venv/bin/vamex-results --out out/results.md --json out/results.json --no-progress
