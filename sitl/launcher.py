@@ -62,7 +62,7 @@ def fly_one(mode: str, mission: Path, out: Path, rate: float, speed: float, vehi
 
 def plot(tlog: Path, out_dir: Path) -> None:
     import subprocess
-    subprocess.run(console("vamex-gcs") + ["plot", str(tlog), "--out", str(out_dir)], check=False,
+    subprocess.run(console("vamex-gcs") + ["plot", str(tlog), "-o", str(out_dir / "flight.png")], check=False,
                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, timeout=300)
 
 
