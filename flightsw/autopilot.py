@@ -87,6 +87,7 @@ class AutopilotStats:
     rope_missing: int = 0       # states without a ROPE_STATE of the same time: last rope used
     time_resets: int = 0        # simulated time went backwards (new simulator)
     time_jumps: int = 0         # simulated time jumped forward by more than time_jump_s
+    stale_states: int = 0       # a late copy of an older state (duplicated/reordered): not answered
 
 
 class Autopilot:
@@ -187,8 +188,10 @@ class Autopilot:
     def step(self, hil, rope=None):
         """Answer one simulator state (HIL_STATE_QUATERNION + ROPE_STATE of the same time_usec).
 
-        Returns the HIL_ACTUATOR_CONTROLS message (time_usec = the state's). rope None: the
-        simulator sent no rope message for this time; the last one is used (counted)."""
+        Returns the HIL_ACTUATOR_CONTROLS message (time_usec = the state's), or None for a late
+        copy of an older state (within time_jump_s; a restart from t = 0 or a bigger step back
+        resets instead). rope None: the simulator sent no rope message for this time; the last
+        one is used (counted)."""
         st = self.stats
         st.exchanges += 1
         t = hil.time_usec
@@ -202,6 +205,11 @@ class Autopilot:
                 self._event(SEV_ERROR, f"bad HIL state #{st.bad_states}: {fault}"[:200])
             return self._answer(t)
         last = self._t_last
+        if last is not None and 0 < t < last and last - t <= self.config.time_jump_s * 1e6:
+            # a late copy of a state already answered (the link duplicated or reordered it): the
+            # simulator has moved on, so it gets no answer and changes nothing
+            st.stale_states += 1
+            return None
         if last is not None:
             if t < last:
                 st.time_resets += 1

@@ -109,6 +109,7 @@ class FlightSoftware:
         self.gcs: list = []
         self._stop = False
         self._pending_hil = None
+        self._rope_seen = False        # has this simulator ever sent ROPE_STATE?
         self._pending_rope = None
         self._pending_since = 0.0
         self._last_out = None
@@ -214,11 +215,14 @@ class FlightSoftware:
                     self._pending_rope = None
                     self._exchange(m, pr, now)
                 else:
-                    if self._pending_hil is not None:
-                        self._exchange(self._pending_hil, None, now)
+                    ph = self._pending_hil
+                    if ph is not None and ph.time_usec != m.time_usec and not self._rope_seen:
+                        self._exchange(ph, None, now)   # a simulator without rope telemetry
+                    if ph is None or ph.time_usec != m.time_usec:
+                        self._pending_since = now
                     self._pending_hil = m
-                    self._pending_since = now
             elif mid == ID_ROPE_STATE:
+                self._rope_seen = True
                 ph = self._pending_hil
                 if ph is not None and ph.time_usec == m.time_usec:
                     self._pending_hil = None
@@ -232,6 +236,8 @@ class FlightSoftware:
         t0 = time.perf_counter_ns()
         ap = self.ap
         out = ap.step(hil, rope)
+        if out is None:                       # a late copy of an older state: no answer
+            return
         sim = self.sim
         if out is not self._last_out:
             self._last_out, self._last_bytes = out, sim.pack((out,))
@@ -315,7 +321,9 @@ class FlightSoftware:
     # --- wall clock -------------------------------------------------------------------------------
     def _tick(self, now: float) -> None:
         ap = self.ap
-        if self._pending_hil is not None and now - self._pending_since > ROPE_WAIT_S:
+        # a state alone is answered only when the simulator sends no rope telemetry at all; once
+        # it does, a state whose ROPE_STATE was lost waits for the re-send (lockstep stays exact)
+        if self._pending_hil is not None and not self._rope_seen and now - self._pending_since > ROPE_WAIT_S:
             ph, self._pending_hil = self._pending_hil, None
             self._exchange(ph, None, now)
         for peer, heard in self._gcs_heard.items():

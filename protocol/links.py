@@ -281,11 +281,26 @@ def parse_host_port(rest: str, url: str) -> tuple[str, int]:
 def open_link(url: str, **kw) -> Link:
     """Open a link from a connection string (see the module docstring).
 
+    A prefix faults(key=value,...)+ injects faults into what the link sends (protocol/faults.py).
+
     Keyword arguments common to all: source_system, source_component (ids used by pack/
     send_messages), peer_timeout_s. Transport-specific ones are passed on (zenoh: role,
     pub_key, sub_key, mode, multicast_scouting, listen, connect, config_file, session, express;
     tcp: connect_timeout_s, reconnect_interval_s, send_timeout_s).
     """
+    from protocol.faults import FaultInjector, split_fault_prefix
+
+    try:
+        faults, url = split_fault_prefix(url)
+    except ValueError as e:
+        raise LinkError(str(e)) from None
+    link = _open_transport(url, **kw)
+    if faults is not None:
+        FaultInjector(link, faults)
+    return link
+
+
+def _open_transport(url: str, **kw) -> Link:
     if url.startswith("zenoh/"):
         from protocol.link_zenoh import ZenohLink
 
