@@ -7,9 +7,10 @@ auto-disarm delays, land detector, HIL timeout ([autopilot]), and the limits of 
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, fields
 from pathlib import Path
+
+from protocol.tomlfile import read_toml
 
 from .trajectory import TrajectoryLimits
 
@@ -90,11 +91,4 @@ def parse_autopilot_config(data: dict, source: str = "<memory>") -> tuple[Autopi
 
 def load_autopilot_config(path: str | Path = DEFAULT_AUTOPILOT) -> tuple[AutopilotConfig, TrajectoryLimits]:
     path = Path(path)
-    try:
-        with open(path, "rb") as f:
-            data = tomllib.load(f)
-    except FileNotFoundError:
-        raise AutopilotConfigError(f"{path}: file not found") from None
-    except tomllib.TOMLDecodeError as e:
-        raise AutopilotConfigError(f"{path}: not valid TOML: {e}") from None
-    return parse_autopilot_config(data, str(path))
+    return parse_autopilot_config(read_toml(path, AutopilotConfigError), str(path))

@@ -7,10 +7,11 @@ value), so a bad file is fixed in one look. Packing into the float vector of the
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import Any
+
+from protocol.tomlfile import read_toml
 
 DEFAULT_CONTROLLER = Path(__file__).resolve().parent.parent / "vehicles" / "controller.toml"
 
@@ -305,14 +306,7 @@ def parse_controller_params(data: dict, source: str = "<memory>") -> ControllerP
 def load_controller_params(path: str | Path = DEFAULT_CONTROLLER) -> ControllerParams:
     """Read, type-check and validate a controller TOML file."""
     path = Path(path)
-    try:
-        with open(path, "rb") as f:
-            data = tomllib.load(f)
-    except FileNotFoundError:
-        raise ControllerParamsError(f"{path}: file not found") from None
-    except tomllib.TOMLDecodeError as e:
-        raise ControllerParamsError(f"{path}: not valid TOML: {e}") from None
-    return parse_controller_params(data, str(path))
+    return parse_controller_params(read_toml(path, ControllerParamsError), str(path))
 
 
 # ----------------------------------------------------------------------------------------------

@@ -27,7 +27,7 @@ from urllib.parse import parse_qs
 
 import zenoh
 
-from protocol.links import MAX_CHUNKS_PER_RECV, Link, LinkError
+from protocol.links import Link, LinkError, drain_queue
 
 # role -> (key suffix published on, key suffix subscribed to)
 ROLE_KEYS = {
@@ -214,17 +214,7 @@ class ZenohLink(Link):
             return False
 
     def _receive(self, timeout_s: float) -> list[bytes]:
-        inbox = self._inbox
-        try:
-            chunks = [inbox.get(timeout=timeout_s) if timeout_s > 0.0 else inbox.get_nowait()]
-        except queue.Empty:
-            return []
-        while len(chunks) < MAX_CHUNKS_PER_RECV:
-            try:
-                chunks.append(inbox.get_nowait())
-            except queue.Empty:
-                break
-        return chunks
+        return drain_queue(self._inbox, timeout_s)
 
     def _close(self) -> None:
         _open_links.discard(self)

@@ -40,6 +40,20 @@ DEFAULT_SOURCE_COMPONENT = 1
 MAX_CHUNKS_PER_RECV = 1024
 
 
+def drain_queue(inbox: queue.Queue, timeout_s: float) -> list[bytes]:
+    """Wait up to timeout_s for a chunk, then take what else is queued (bounded per call)."""
+    try:
+        chunks = [inbox.get(timeout=timeout_s) if timeout_s > 0.0 else inbox.get_nowait()]
+    except queue.Empty:
+        return []
+    while len(chunks) < MAX_CHUNKS_PER_RECV:
+        try:
+            chunks.append(inbox.get_nowait())
+        except queue.Empty:
+            break
+    return chunks
+
+
 class LinkError(Exception):
     """A link cannot be opened, or is used after close (not raised for peer or data trouble)."""
 
@@ -245,17 +259,7 @@ class LoopbackLink(Link):
         return True
 
     def _receive(self, timeout_s: float) -> list[bytes]:
-        inbox = self._pair.inbox[self._end]
-        try:
-            chunks = [inbox.get(timeout=timeout_s) if timeout_s > 0 else inbox.get_nowait()]
-        except queue.Empty:
-            return []
-        while len(chunks) < MAX_CHUNKS_PER_RECV:
-            try:
-                chunks.append(inbox.get_nowait())
-            except queue.Empty:
-                break
-        return chunks
+        return drain_queue(self._pair.inbox[self._end], timeout_s)
 
     def _close(self) -> None:
         with _loopbacks_lock:

@@ -5,9 +5,10 @@ Every error names the file and the dotted key, so a bad file is fixed in one loo
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
+
+from protocol.tomlfile import read_toml
 
 DEFAULT_VEHICLE = Path(__file__).resolve().parent.parent / "vehicles" / "vamex_hexrotor.toml"
 
@@ -186,14 +187,7 @@ class _Reader:
 def load_vehicle(path: str | Path = DEFAULT_VEHICLE) -> VehicleParams:
     """Load and validate a vehicle file; raises ParameterError naming file and key."""
     path = str(path)
-    try:
-        with open(path, "rb") as f:
-            tree = tomllib.load(f)
-    except FileNotFoundError:
-        raise ParameterError(f"{path}: file not found") from None
-    except tomllib.TOMLDecodeError as e:
-        raise ParameterError(f"{path}: not valid TOML: {e}") from None
-    r = _Reader(path, tree)
+    r = _Reader(path, read_toml(path, ParameterError))
 
     n_rotors = 6
     spin = r.vector("multicopter.rotor_spin", n_rotors, lambda x: x in (1.0, -1.0), "+1 or -1")
