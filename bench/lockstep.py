@@ -2,10 +2,11 @@
 
 Run: .venv/bin/python bench/lockstep.py
 vamex-sim (--speed 0) and vamex-fsw (--mission digital8 --autostart, no ground station) on a
-private zenoh bus, at 250 Hz and 1 kHz exchange. Prints the lockstep wall time and real-time
+private zenoh bus, at 250 Hz and 1 kHz exchange, with zenoh's default and its low-latency
+transport (zenoh-ll), and over UDP at 250 Hz. Prints the lockstep wall time and real-time
 factor, the per-exchange wait for the answer (median, p99: transport both ways plus the flight
 software's step) beside raw round trips of the same payload size between two Python processes
-over zenoh (express) and UDP measured in the same run, and each process's peak resident memory.
+over zenoh (express, both transports) and UDP measured in the same run, and each process's peak resident memory.
 Last line: lockstep_realtime_factor_250hz=<number>.
 """
 import json
@@ -36,8 +37,9 @@ def peak_rss_mb(pid: int) -> float:
 
 
 def lockstep_run(rate: float, out: Path, transport: str = "zenoh") -> dict:
-    bus = Bus.new(1)
-    if transport == "zenoh":
+    """transport: "zenoh" (default transport), "zenoh-ll" (zenoh's low-latency transport) or "udp"."""
+    bus = Bus.new(1, lowlatency=transport == "zenoh-ll")
+    if transport.startswith("zenoh"):
         sim_url, fsw_url = bus.sim, bus.fsw_sim
     else:
         port = free_port()
@@ -80,6 +82,9 @@ else:
     import zenoh
     c = zenoh.Config()
     c.insert_json5("scouting/multicast/enabled", "false")
+    if kind == "zenoh-ll":
+        c.insert_json5("transport/unicast/lowlatency", "true")
+        c.insert_json5("transport/unicast/qos/enabled", "false")
     ep = json.dumps([f"tcp/127.0.0.1:{port}"])
     c.insert_json5("listen/endpoints" if role == "echo" else "connect/endpoints", ep)
     z = zenoh.open(c)
@@ -117,21 +122,27 @@ def raw_round_trip(kind: str, n: int = 3000) -> dict:
 def main():
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp)
-        runs = {("zenoh", rate): lockstep_run(rate, out) for rate in (250.0, 1000.0)}
+        runs = {}
+        for rate in (250.0, 1000.0):
+            for transport in ("zenoh", "zenoh-ll"):
+                runs[(transport, rate)] = lockstep_run(rate, out, transport)
         runs[("udp", 250.0)] = lockstep_run(250.0, out, "udp")
-    raw = {kind: raw_round_trip(kind) for kind in ("zenoh", "udp")}
+    raw = {kind: raw_round_trip(kind) for kind in ("zenoh", "zenoh-ll", "udp")}
     for (transport, rate), s in runs.items():
         wall = s["lockstep_wall_s"]
-        print(f"{transport:5s} {rate:6.0f} Hz exchange: {s['exchanges']} exchanges, {wall:.1f} s wall for "
+        print(f"{transport:8s} {rate:6.0f} Hz exchange: {s['exchanges']} exchanges, {wall:.1f} s wall for "
               f"{s['sim_time_s']:.0f} s simulated = {s['sim_time_s'] / wall:.1f}x real time "
               f"(target {'<= 10' if rate == 250 else '<= 30'} s over zenoh); resends {s['resends']}")
         print(f"        answer wait per exchange: median {s['answer_wait_us_median']:.0f} us, "
               f"p99 {s['answer_wait_us_p99']:.0f} us; mean exchange {wall / s['exchanges'] * 1e6:.0f} us; "
               f"peak RSS sim {s['peak_rss_mb']['sim']:.0f} MB, fsw {s['peak_rss_mb']['fsw']:.0f} MB")
     for kind, r in raw.items():
-        print(f"raw {kind:5s} round trip ({PAYLOAD} B, two Python processes): median {r['median_us']:.0f} us, "
+        print(f"raw {kind:8s} round trip ({PAYLOAD} B, two Python processes): median {r['median_us']:.0f} us, "
               f"p99 {r['p99_us']:.0f} us")
-    s = runs[("zenoh", 250.0)]
+    for rate in (250.0, 1000.0):
+        d, ll = runs[("zenoh", rate)]["lockstep_wall_s"], runs[("zenoh-ll", rate)]["lockstep_wall_s"]
+        print(f"zenoh {rate:.0f} Hz: low-latency transport / default = {ll / d:.2f} (wall time ratio)")
+    s = min((runs[(t, 250.0)] for t in ("zenoh", "zenoh-ll")), key=lambda r: r["lockstep_wall_s"])
     print(f"lockstep_realtime_factor_250hz={s['sim_time_s'] / s['lockstep_wall_s']:.1f}")
 
 

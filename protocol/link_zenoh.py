@@ -57,9 +57,15 @@ def session_config(
     listen: list[str] | tuple[str, ...] | None = None,
     connect: list[str] | tuple[str, ...] | None = None,
     config_file: str | None = None,
+    lowlatency: bool | None = None,
 ) -> zenoh.Config:
     """A zenoh Config: from config_file if given, else peer mode with multicast scouting on;
-    then each argument that is not None overrides."""
+    then each argument that is not None overrides.
+
+    lowlatency=True switches the unicast transport to zenoh's low-latency mode (no batching
+    queue, no QoS priorities, no fragmentation: every message must fit one batch, which our
+    MAVLink steps do). A peer without it still connects (tested). Measured by bench/lockstep.py
+    against the default transport."""
     if config_file is not None:
         cfg = zenoh.Config.from_file(config_file)
     else:
@@ -74,7 +80,44 @@ def session_config(
         cfg.insert_json5("listen/endpoints", json.dumps(list(listen)))
     if connect is not None:
         cfg.insert_json5("connect/endpoints", json.dumps(list(connect)))
+    if lowlatency is not None:
+        cfg.insert_json5("transport/unicast/lowlatency", json.dumps(bool(lowlatency)))
+        if lowlatency:
+            cfg.insert_json5("transport/unicast/qos/enabled", "false")  # required by lowlatency
     return cfg
+
+
+# URL parameters that configure the session (links with equal values may share one session)
+SESSION_PARAMS = ("mode", "scouting", "multicast", "listen", "connect", "config", "lowlatency")
+
+
+def session_options(url: str, params: dict[str, list[str]] | None = None) -> dict:
+    """session_config() keyword arguments from the session parameters of a zenoh URL."""
+    q = parse_qs(url.partition("?")[2], keep_blank_values=True) if params is None else params
+    kw: dict = {}
+    if "mode" in q:
+        kw["mode"] = q["mode"][-1]
+    for key in ("scouting", "multicast"):
+        if key in q:
+            kw["multicast_scouting"] = _flag(q[key][-1], key, url)
+    for key in ("listen", "connect"):
+        if key in q:
+            kw[key] = [ep for v in q[key] for ep in v.split(",") if ep]
+    if "config" in q:
+        kw["config_file"] = q["config"][-1]
+    if "lowlatency" in q:
+        kw["lowlatency"] = _flag(q["lowlatency"][-1], "lowlatency", url)
+    return kw
+
+
+def open_session(url: str) -> zenoh.Session:
+    """A zenoh session configured by the session parameters of a zenoh URL."""
+    try:
+        return zenoh.open(session_config(**session_options(url)))
+    except LinkError:
+        raise
+    except Exception as exc:  # zenoh.ZError: bad config file, endpoint in use, ...
+        raise LinkError(f"{url}: cannot open zenoh session: {exc}") from None
 
 
 # A zenoh session still open when the interpreter finalises (with a Python callback subscriber)
@@ -124,6 +167,7 @@ class ZenohLink(Link):
         listen: list[str] | tuple[str, ...] | None = None,
         connect: list[str] | tuple[str, ...] | None = None,
         config_file: str | None = None,
+        lowlatency: bool | None = None,
         express: bool = True,
         **kw,
     ) -> None:
@@ -143,7 +187,12 @@ class ZenohLink(Link):
         self._owns_session = session is None
         if session is None:
             cfg = session_config(
-                mode=mode, multicast_scouting=multicast_scouting, listen=listen, connect=connect, config_file=config_file
+                mode=mode,
+                multicast_scouting=multicast_scouting,
+                listen=listen,
+                connect=connect,
+                config_file=config_file,
+                lowlatency=lowlatency,
             )
             try:
                 session = zenoh.open(cfg)
@@ -166,7 +215,8 @@ class ZenohLink(Link):
 
     @classmethod
     def from_url(cls, url: str, **kw) -> "ZenohLink":
-        """zenoh/<prefix>?role=..&mode=..&scouting=on|off&listen=EP,EP&connect=EP&config=FILE&express=on|off
+        """zenoh/<prefix>?role=..&mode=..&scouting=on|off&listen=EP,EP&connect=EP&config=FILE
+        &lowlatency=on|off&express=on|off&pub=KEY&sub=KEY
 
         Keyword arguments win over URL parameters.
         """
@@ -175,19 +225,13 @@ class ZenohLink(Link):
         if not prefix.strip("/"):
             raise LinkError(f"{url}: expected zenoh/<key-prefix>")
         params = parse_qs(query, keep_blank_values=True)
-        opts: dict = {}
+        opts: dict = session_options(url, params)
         for key, values in params.items():
             value = values[-1]
+            if key in SESSION_PARAMS:
+                continue
             if key == "role":
                 opts["role"] = value
-            elif key == "mode":
-                opts["mode"] = value
-            elif key in ("scouting", "multicast"):
-                opts["multicast_scouting"] = _flag(value, key, url)
-            elif key in ("listen", "connect"):
-                opts[key] = [ep for v in values for ep in v.split(",") if ep]
-            elif key == "config":
-                opts["config_file"] = value
             elif key == "express":
                 opts["express"] = _flag(value, key, url)
             elif key in ("pub", "sub"):

@@ -24,26 +24,32 @@ def free_port() -> int:
 @dataclass(frozen=True)
 class Bus:
     """The zenoh URLs of one vehicle: the simulator listens, the flight software connects to it
-    and listens for ground stations, which connect to the flight software."""
+    and listens for ground stations, which connect to the flight software. lowlatency=True puts
+    the lockstep connection (simulator <-> flight software) on zenoh's low-latency transport."""
 
     vehicle_id: int
     sim_port: int
     gcs_port: int
+    lowlatency: bool = False
 
     @classmethod
-    def new(cls, vehicle_id: int = 1) -> "Bus":
-        return cls(vehicle_id, free_port(), free_port())
+    def new(cls, vehicle_id: int = 1, lowlatency: bool = False) -> "Bus":
+        return cls(vehicle_id, free_port(), free_port(), lowlatency)
+
+    def _lockstep_url(self, role: str, endpoint: str) -> str:
+        url = self._url(role, endpoint)
+        return url + "&lowlatency=on" if self.lowlatency else url
 
     def _url(self, role: str, *endpoints: str) -> str:
         return f"zenoh/vamex/{self.vehicle_id}?role={role}&scouting=off&" + "&".join(endpoints)
 
     @property
     def sim(self) -> str:
-        return self._url("sim", f"listen=tcp/127.0.0.1:{self.sim_port}")
+        return self._lockstep_url("sim", f"listen=tcp/127.0.0.1:{self.sim_port}")
 
     @property
     def fsw_sim(self) -> str:
-        return self._url("fsw", f"connect=tcp/127.0.0.1:{self.sim_port}")
+        return self._lockstep_url("fsw", f"connect=tcp/127.0.0.1:{self.sim_port}")
 
     @property
     def fsw_gcs(self) -> str:

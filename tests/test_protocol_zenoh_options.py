@@ -1,0 +1,62 @@
+"""Session options of zenoh URLs: the low-latency transport and the URL parsing shared with vamex-fsw."""
+import uuid
+
+import pytest
+
+from protocol import mavlink_vamex as mav
+from protocol.link_zenoh import SESSION_PARAMS, session_options
+from protocol.links import LinkError, open_link
+from sitl.processes import free_port
+
+
+def heartbeat():
+    return mav.MAVLink_heartbeat_message(mav.MAV_TYPE_HEXAROTOR, mav.MAV_AUTOPILOT_PX4, 0, 0, 0, 3)
+
+
+def recv_one(link, timeout_s=3.0):
+    import time
+
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        msgs = link.recv(0.05)
+        if msgs:
+            return msgs
+    return []
+
+
+def test_session_options_parse_every_session_parameter():
+    url = ("zenoh/vamex/1?role=fsw&mode=client&scouting=off&listen=tcp/127.0.0.1:1,tcp/127.0.0.1:2"
+           "&connect=tcp/127.0.0.1:3&config=z.json5&lowlatency=on")
+    assert session_options(url) == {
+        "mode": "client",
+        "multicast_scouting": False,
+        "listen": ["tcp/127.0.0.1:1", "tcp/127.0.0.1:2"],
+        "connect": ["tcp/127.0.0.1:3"],
+        "config_file": "z.json5",
+        "lowlatency": True,
+    }
+    assert "lowlatency" in SESSION_PARAMS and "role" not in SESSION_PARAMS
+    with pytest.raises(LinkError, match="on/off"):
+        session_options("zenoh/vamex/1?lowlatency=fast")
+
+
+@pytest.mark.parametrize("fsw_lowlatency", ["on", "off"])
+def test_lowlatency_links_exchange_frames_both_ways(fsw_lowlatency):
+    port = free_port()
+    prefix = f"vamex/ll{uuid.uuid4().hex[:8]}"
+    sim = open_link(f"zenoh/{prefix}?role=sim&scouting=off&lowlatency=on&listen=tcp/127.0.0.1:{port}")
+    try:
+        fsw = open_link(
+            f"zenoh/{prefix}?role=fsw&scouting=off&lowlatency={fsw_lowlatency}&connect=tcp/127.0.0.1:{port}"
+        )
+        try:
+            assert sim.wait_ready(3.0) and fsw.wait_ready(3.0), "low-latency sessions did not match"
+            sim.send_messages([heartbeat()])
+            assert [m.get_type() for m in recv_one(fsw)] == ["HEARTBEAT"]
+            fsw.send_messages([heartbeat(), heartbeat()])  # two frames in one sample
+            got = recv_one(sim)
+            assert [m.get_type() for m in got] == ["HEARTBEAT", "HEARTBEAT"]
+        finally:
+            fsw.close()
+    finally:
+        sim.close()
