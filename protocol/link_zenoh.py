@@ -14,7 +14,12 @@ pub_key/sub_key. One send() is one put(): the frames of a lockstep step travel a
 The session is a zenoh peer with no router by default, multicast scouting on so processes on one
 machine find each other; to span machines or to isolate test runs, turn scouting off and list
 listen/connect endpoints (``tcp/10.0.0.2:7447``). Publishers are declared express (no batching
-delay: ~50-70 us round trip here against ~200 us with default batching).
+delay) and, by default, with congestion control BLOCK: zenoh's default DROP gives up on a sample
+that waits more than 1 ms for the transmit queue, which on a busy machine loses samples in bursts
+(measured: 158 of 6,000 frames sent ten at a time with the CPU saturated, 0 with BLOCK). BLOCK
+waits instead, for at most the transport's wait_before_close (5 s by default), after which zenoh
+closes the connection; a peer process that dies closes its socket, so a put never waits on it.
+``congestion=drop`` restores zenoh's default.
 """
 
 from __future__ import annotations
@@ -36,6 +41,9 @@ ROLE_KEYS = {
     "gcs": ("gcs/up", "gcs/down"),  # the ground station
     "fsw-gcs": ("gcs/down", "gcs/up"),  # the flight software's ground-station side
 }
+
+# publisher congestion control by URL value (see the module docstring for why BLOCK by default)
+CONGESTION = {"block": zenoh.CongestionControl.BLOCK, "drop": zenoh.CongestionControl.DROP}
 
 _TRUE = {"1", "true", "on", "yes"}
 _FALSE = {"0", "false", "off", "no"}
@@ -169,6 +177,7 @@ class ZenohLink(Link):
         config_file: str | None = None,
         lowlatency: bool | None = None,
         express: bool = True,
+        congestion: str = "block",
         **kw,
     ) -> None:
         super().__init__(url, **kw)
@@ -183,6 +192,8 @@ class ZenohLink(Link):
             raise LinkError(f"{url}: give a role ({', '.join(ROLE_KEYS)}) or both pub_key and sub_key")
         if pub_key == sub_key:
             raise LinkError(f"{url}: publishing and subscribing on {pub_key} would hear ourselves")
+        if congestion not in CONGESTION:
+            raise LinkError(f"{url}: congestion={congestion!r} is not one of {', '.join(CONGESTION)}")
         self.pub_key, self.sub_key = pub_key, sub_key
         self._owns_session = session is None
         if session is None:
@@ -205,7 +216,7 @@ class ZenohLink(Link):
         inbox_put = self._inbox.put
         try:
             self._sub = session.declare_subscriber(sub_key, lambda sample: inbox_put(sample.payload.to_bytes()))
-            self._pub = session.declare_publisher(pub_key, express=express)
+            self._pub = session.declare_publisher(pub_key, express=express, congestion_control=CONGESTION[congestion])
         except Exception as exc:
             if self._owns_session:
                 session.close()
@@ -216,7 +227,7 @@ class ZenohLink(Link):
     @classmethod
     def from_url(cls, url: str, **kw) -> "ZenohLink":
         """zenoh/<prefix>?role=..&mode=..&scouting=on|off&listen=EP,EP&connect=EP&config=FILE
-        &lowlatency=on|off&express=on|off&pub=KEY&sub=KEY
+        &lowlatency=on|off&express=on|off&congestion=block|drop&pub=KEY&sub=KEY
 
         Keyword arguments win over URL parameters.
         """
@@ -234,6 +245,8 @@ class ZenohLink(Link):
                 opts["role"] = value
             elif key == "express":
                 opts["express"] = _flag(value, key, url)
+            elif key == "congestion":
+                opts["congestion"] = value
             elif key in ("pub", "sub"):
                 opts[f"{key}_key"] = value
             else:

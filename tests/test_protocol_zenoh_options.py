@@ -60,3 +60,41 @@ def test_lowlatency_links_exchange_frames_both_ways(fsw_lowlatency):
             fsw.close()
     finally:
         sim.close()
+
+
+def test_bursts_on_a_saturated_cpu_lose_nothing():
+    # zenoh's default congestion control (DROP) lost 2-3 % of such bursts here with the CPU busy;
+    # the links publish with BLOCK, so every frame arrives
+    import subprocess
+    import sys
+
+    hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(3)]
+    port = free_port()
+    prefix = f"vamex/cc{uuid.uuid4().hex[:8]}"
+    a = open_link(f"zenoh/{prefix}?role=sim&scouting=off&listen=tcp/127.0.0.1:{port}")
+    b = open_link(f"zenoh/{prefix}?role=fsw&scouting=off&connect=tcp/127.0.0.1:{port}")
+    try:
+        assert a.wait_ready(3.0) and b.wait_ready(3.0)
+        got = 0
+        for _ in range(200):
+            for _ in range(10):
+                a.send_messages([heartbeat(), heartbeat()])
+            want = got + 20
+            while got < want:
+                msgs = recv_one(b, 5.0)
+                assert msgs, f"{want - got} frames of a burst never arrived"
+                got += len(msgs)
+        assert got == b.stats.rx_frames == a.stats.tx_frames == 4000
+    finally:
+        for h in hogs:
+            h.kill()
+            h.wait()
+        b.close()
+        a.close()
+
+
+def test_congestion_control_is_chosen_by_url():
+    with pytest.raises(LinkError, match="congestion"):
+        open_link("zenoh/vamex/1?role=sim&scouting=off&congestion=maybe")
+    link = open_link(f"zenoh/vamex/cc{uuid.uuid4().hex[:8]}?role=sim&scouting=off&congestion=drop")
+    link.close()
