@@ -1,10 +1,10 @@
 """vamex-gcs: the ground-station command line (see docs/groundstation.md).
 
-    vamex-gcs [--connect URL] [--vehicle N] [--timeout S] [--tlog FILE] COMMAND ...
+    vamex-gcs [--connect URL] [--vehicle N] [--timeout S] [--tlog FILE] [--key FILE] COMMAND ...
 
 Commands: upload FILE, download [FILE], clear, arm, disarm, takeoff ALT, start, hold, land,
 mode [NAME], param list|get|set|save|load, monitor, record FILE.tlog, plot FILE.tlog, fly FILE,
-check FILE. Exit codes: groundstation.errors (0 ok, 1 refused/failed, 2 usage, 3 bad file,
+check FILE, keygen FILE. Exit codes: groundstation.errors (0 ok, 1 refused/failed, 2 usage, 3 bad file,
 4 no answer in time, 130 interrupted).
 """
 
@@ -28,6 +28,7 @@ from protocol.missions import (
     load_mission,
     save_mission,
 )
+from protocol.signing import KeyFileError, create_key, load_key
 
 from groundstation import modes
 from groundstation.command_client import CommandClient
@@ -73,6 +74,9 @@ def _common(parser: argparse.ArgumentParser, top: bool) -> None:
                    help="zenoh only: also record the flight software's HIL output (<prefix>/fsw: "
                         "HIL_ACTUATOR_CONTROLS = rotor commands) into the tlog; on the GCS link's session, "
                         "or on a session of its own opened with URL (e.g. connected to the simulator's endpoint)")
+    g.add_argument("--key", metavar="FILE", default=d(None),
+                   help="MAVLink 2 signing key file (see keygen): sign everything sent, as a vehicle started "
+                        "with vamex-fsw --gcs-key requires for commands, mission and parameter writes")
     g.add_argument("-q", "--quiet", action="store_true", default=d(False),
                    help="do not print the vehicle's STATUSTEXT messages")
 
@@ -150,6 +154,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = cmd("check", "check a mission file offline and print its items (no vehicle needed)")
     p.add_argument("file")
     _limits_options(p)
+    p = cmd("keygen", "create a MAVLink 2 signing key file (random, mode 0600) for --key and vamex-fsw --gcs-key")
+    p.add_argument("file")
+    p.add_argument("--force", action="store_true", help="replace an existing key file")
     return ap
 
 
@@ -170,11 +177,20 @@ def _load(args) -> Mission:
 def _connected(args):
     if args.timeout <= 0:
         raise GcsError("--timeout must be positive")
+    try:
+        key = load_key(args.key) if args.key else None
+    except KeyFileError as exc:
+        raise BadFile(str(exc)) from None
     conn = Connection(args.connect, args.vehicle, timeout_s=args.timeout, tlog_path=args.tlog,
-                      statustext_out=None if args.quiet else sys.stderr, hil_tap=args.hil_tap)
+                      statustext_out=None if args.quiet else sys.stderr, hil_tap=args.hil_tap, key=key)
     try:
         conn.wait_vehicle()
         yield conn
+    except NoAnswer as exc:
+        hint = conn.signing_hint()  # a vehicle that refuses unsigned commands just does not answer
+        if hint:
+            raise type(exc)(f"{exc} ({hint})") from None
+        raise
     finally:
         conn.close()
 
@@ -238,6 +254,16 @@ def _home(conn: Connection, cc: CommandClient) -> Home | None:
 
 
 # --- commands --------------------------------------------------------------------------------
+def cmd_keygen(args) -> int:
+    try:
+        create_key(args.file, overwrite=args.force)
+    except KeyFileError as exc:
+        raise BadFile(str(exc)) from None
+    _out(f"wrote a new signing key to {args.file} (mode 0600); use it with vamex-fsw --gcs-key {args.file} "
+         f"and vamex-gcs --key {args.file}")
+    return EXIT_OK
+
+
 def cmd_check(args) -> int:
     mission = _load(args)
     h = mission.home
@@ -556,7 +582,7 @@ COMMANDS = {
     "upload": cmd_upload, "download": cmd_download, "clear": cmd_clear, "arm": cmd_arm, "disarm": cmd_disarm,
     "takeoff": cmd_takeoff, "start": cmd_start, "hold": cmd_hold, "land": cmd_land, "mode": cmd_mode,
     "param": cmd_param, "monitor": cmd_monitor, "record": cmd_record, "plot": cmd_plot, "fly": cmd_fly,
-    "check": cmd_check,
+    "check": cmd_check, "keygen": cmd_keygen,
 }
 
 

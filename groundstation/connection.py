@@ -17,10 +17,16 @@ HEARTBEAT is not that of a GCS and whose autopilot is not MAV_AUTOPILOT_INVALID;
 MAV_COMP_ID_AUTOPILOT1, for PX4). Only messages from that system, and addressed to us or to
 everyone when they carry a target, reach waiters and listeners; everything in and out goes to
 the tlog.
+
+Signing: ``key=`` (32 bytes, protocol.signing.load_key) signs every frame sent. What
+arrives is taken whether signed or not (``msg.get_signed()`` says which): a vehicle without a key
+still works, and refusing unsigned commands is the vehicle's part. ``signing_hint()`` explains a
+silent vehicle (it signs and we have no key, or its key is another one).
 """
 
 from __future__ import annotations
 
+import secrets
 import sys
 import time
 from collections import deque
@@ -30,6 +36,7 @@ from urllib.parse import parse_qs
 
 from protocol import mavlink_vamex as mv
 from protocol.links import Link, LinkError, open_link
+from protocol.signing import Signer, accept_everything
 from protocol.tlog import TlogWriter
 
 from groundstation.errors import BadFile, GcsError, VehicleNotFound
@@ -146,6 +153,7 @@ class Connection:
         link: Link | None = None,
         hil_tap: bool | str = False,
         ask_heartbeat: bool = True,
+        key: bytes | None = None,
     ) -> None:
         self.vehicle_id = int(vehicle_id)
         self.url = resolve_url(url, self.vehicle_id) if link is None else link.url
@@ -168,6 +176,14 @@ class Connection:
                     self.tlog.close()
                 raise GcsError(f"cannot open link: {exc}") from None
         self.link = link
+        if key is not None:
+            # signed frames out; everything in, marked by get_signed(): a vehicle without a key
+            # still works, and refusing is the vehicle's part (docs/groundstation.md). A random
+            # link id makes each session its own signing stream: two at once (or two machines
+            # whose clocks differ) do not make each other's frames look like replays.
+            link.enable_signing(Signer(key), link_id=secrets.randbelow(256), accept_unsigned=accept_everything)
+        self.key = key
+        self.vehicle_signs = False  # a frame of the vehicle carried a signature
         self.tap: Link | None = None
         if hil_tap is not False and hil_tap is not None:
             # True / "": on the GCS link's own zenoh session; a URL: a session of its own (e.g.
@@ -266,6 +282,8 @@ class Connection:
                 return False
         if m.get_srcComponent() != self.target_component:
             return False
+        if m.get_header().incompat_flags & 0x01:
+            self.vehicle_signs = True
 
         if not addressed_to(m, self.system_id, self.component_id):
             return False
@@ -376,6 +394,15 @@ class Connection:
                 f"no heartbeat from vehicle {self.vehicle_id} on {self.url} within {timeout_s:g} s ({hint})"
             )
         return hb
+
+    def signing_hint(self) -> str | None:
+        """Why the vehicle may not answer commands, if signing explains it (for NoAnswer errors)."""
+        if self.key is None and self.vehicle_signs:
+            return ("the vehicle signs its link: it takes commands, mission and parameter writes only signed "
+                    "(--key FILE with the vehicle's key)")
+        if self.key is not None and self.link.stats.rx_bad_signature and not self.link.stats.rx_signed:
+            return "the vehicle's frames are signed with another key than --key"
+        return None
 
     @property
     def heartbeat_age_s(self) -> float | None:

@@ -13,6 +13,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from protocol.signing import BAD_SIGNATURE, OK, UNSIGNED
+
 MAGIC_V2 = 0xFD
 MAGIC_V1 = 0xFE
 _HEADER_V2 = 10
@@ -76,6 +78,12 @@ class RxCounters:
     rx_truncated: int = 0  # frames cut off by the end of a datagram
     rx_unknown: int = 0  # well-formed frames of a message id the dialect does not know
     rx_bad_bytes: int = 0  # bytes skipped while looking for the next frame start
+    # with a signing key (protocol/signing.py); a frame is counted in one of the first four
+    rx_signed: int = 0  # correctly signed frames
+    rx_unsigned: int = 0  # frames without a signature
+    rx_bad_signature: int = 0  # signed with another key, or altered after signing
+    rx_replayed: int = 0  # correctly signed, but the timestamp is not newer than its stream's last
+    rx_refused: int = 0  # of the last three, dropped because their message needs a signature
 
 
 class FrameParser:
@@ -83,11 +91,17 @@ class FrameParser:
 
     ``mav`` is a pymavlink ``MAVLink`` object of the dialect (here protocol.mavlink_vamex); it
     supplies the CRC_EXTRA table and the message classes. Use one parser per byte stream.
+
+    ``signing`` (a protocol.signing.LinkSigning, or None for no checks) checks each decoded frame:
+    a correctly signed one is passed on with ``msg.get_signed()`` True; any other is passed on
+    unsigned-marked only if its message id is accepted unsigned, else dropped and counted.
+    Without signing, ``get_signed()`` is always False (the signature is not checked).
     """
 
-    def __init__(self, mav, counters: RxCounters | None = None) -> None:
+    def __init__(self, mav, counters: RxCounters | None = None, signing=None) -> None:
         self._mav = mav
         self.counters = counters if counters is not None else RxCounters()
+        self.signing = signing
         self._buf = bytearray()
         # bytes before this index belong to a frame already counted as corrupt: candidates
         # found inside it while resynchronising are garbage, not further corrupt frames
@@ -148,6 +162,8 @@ class FrameParser:
             if msg.get_type().startswith("UNKNOWN_"):
                 c.rx_unknown += 1  # no CRC_EXTRA for it: cannot be checked, so not passed on
                 continue
+            if self.signing is not None and not self._signature_accepted(msg):
+                continue
             c.rx_frames += 1
             out.append(msg)
         del buf[:i]
@@ -167,6 +183,26 @@ class FrameParser:
                 if msg is not None and not msg.get_type().startswith("UNKNOWN_"):
                     return i
             i += 1
+
+    def _signature_accepted(self, msg) -> bool:
+        sg, c = self.signing, self.counters
+        frame = msg.get_msgbuf()
+        verdict = sg.signer.check(frame)
+        if verdict == OK:
+            c.rx_signed += 1
+            msg._signed = True  # what pymavlink's get_signed() / get_link_id() report
+            msg._link_id = frame[-_SIGNATURE_LEN]
+            return True
+        if verdict == UNSIGNED:
+            c.rx_unsigned += 1
+        elif verdict == BAD_SIGNATURE:
+            c.rx_bad_signature += 1
+        else:
+            c.rx_replayed += 1
+        if sg.accept_unsigned(msg.get_msgId()):
+            return True
+        c.rx_refused += 1
+        return False
 
     def _decode(self, buf: bytearray, i: int, length: int):
         frame = buf[i : i + length]

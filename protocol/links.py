@@ -19,6 +19,8 @@ Every link gives the same guarantees: ``recv`` returns within its timeout and ne
 bytes it receives (corrupt frames are dropped and counted in ``link.stats``); ``send`` never raises
 because the peer is gone (the drop is counted); ``peer_alive`` says whether a valid frame arrived
 from a connected peer within ``peer_timeout_s``. A link is used from one thread.
+``link.enable_signing(signer, link_id, accept_unsigned)`` turns on MAVLink 2 signing
+(protocol/signing.py).
 """
 
 from __future__ import annotations
@@ -28,10 +30,11 @@ import threading
 import time
 from abc import ABC, abstractmethod
 from dataclasses import asdict, dataclass
-from typing import Iterable
+from typing import Callable, Iterable
 
 from protocol import mavlink_vamex
 from protocol.frames import FrameParser, RxCounters, count_frames
+from protocol.signing import LinkSigning, Signer, accept_nothing
 
 DEFAULT_PEER_TIMEOUT_S = 2.0  # a MAVLink GCS declares a link lost after a few missed 1 Hz heartbeats
 DEFAULT_SOURCE_SYSTEM = 1
@@ -98,6 +101,7 @@ class Link(ABC):
         # that sending never disturbs a half-parsed incoming frame
         self.mav = mavlink_vamex.MAVLink(None, srcSystem=source_system, srcComponent=source_component)
         self._parser = FrameParser(mavlink_vamex.MAVLink(None), self.stats)
+        self._signer: Signer | None = None
         self._last_rx: float | None = None
         self._closed = False
 
@@ -137,10 +141,26 @@ class Link(ABC):
         self.stats.tx_dropped += 1
         return False
 
+    def enable_signing(self, signer: Signer, link_id: int = 0,
+                       accept_unsigned: Callable[[int], bool] = accept_nothing) -> None:
+        """MAVLink 2 signing from now on (protocol/signing.py): what pack() frames is signed with
+        link_id; received frames are checked, and one not correctly signed (unsigned, wrong
+        signature, replayed) is passed on only if accept_unsigned(msg_id), else dropped and
+        counted (stats.rx_refused). Raw bytes given to send() go out as they are."""
+        sg = LinkSigning(signer, link_id, accept_unsigned)
+        self._parser.signing = sg
+        self._signer = signer
+        s = self.mav.signing  # pymavlink's packer signs; we give it each frame's timestamp
+        s.secret_key, s.link_id, s.sign_outgoing = signer.key, sg.link_id, True
+
     def pack(self, msgs: Iterable) -> bytes:
-        """Frame messages with this link's system/component ids and sequence numbers."""
+        """Frame messages with this link's system/component ids and sequence numbers (signed
+        when enable_signing was called)."""
         out = []
+        signer = self._signer
         for m in msgs:
+            if signer is not None:
+                self.mav.signing.timestamp = signer.next_timestamp()
             out.append(m.pack(self.mav))
             self.mav.seq = (self.mav.seq + 1) % 256
         return b"".join(out)
