@@ -1,8 +1,9 @@
 """vehicles/autopilot.toml -> (AutopilotConfig, TrajectoryLimits), frozen and validated.
 
 The flight software's settings that are not controller gains: take-off altitude, idle command,
-auto-disarm delays, land detector, HIL timeout ([autopilot]), and the limits of the pilot command
-([trajectory], flightsw.trajectory.TrajectoryLimits). Every error names the file and the key.
+auto-disarm delays, land detector, HIL timeout, ground-station loss failsafe ([autopilot]), and
+the limits of the pilot command ([trajectory], flightsw.trajectory.TrajectoryLimits). Every error
+names the file and the key.
 """
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ from pathlib import Path
 
 from protocol.tomlfile import read_toml
 
+from .failsafe import ACTIONS
 from .trajectory import TrajectoryLimits
 
 DEFAULT_AUTOPILOT = Path(__file__).resolve().parent.parent / "vehicles" / "autopilot.toml"
@@ -32,7 +34,9 @@ _RANGES = {
     "land_detect_time_s": (0.0, 60.0, True),
     "hil_timeout_s": (0.0, 60.0, False),
     "time_jump_s": (0.0, 3600.0, False),
+    "gcs_loss_timeout_s": (1.0, 300.0, False),     # above the 1 s period of GCS heartbeats
 }
+_CHOICES = {"gcs_loss_action": ACTIONS}
 
 
 @dataclass(frozen=True)
@@ -46,10 +50,16 @@ class AutopilotConfig:
     land_detect_time_s: float = 1.0
     hil_timeout_s: float = 0.5
     time_jump_s: float = 1.0
+    gcs_loss_timeout_s: float = 5.0
+    gcs_loss_action: str = "continue"
 
     def __post_init__(self):
         for f in fields(self):
             v = getattr(self, f.name)
+            if f.name in _CHOICES:
+                if v not in _CHOICES[f.name]:
+                    raise ValueError(f"{f.name}: must be one of {', '.join(_CHOICES[f.name])}, got {v!r}")
+                continue
             if isinstance(v, bool) or not isinstance(v, (int, float)):
                 raise ValueError(f"{f.name}: expected a number, got {v!r}")
             v = float(v)

@@ -9,8 +9,9 @@ The parameters are views of the settings the autopilot runs with: the controller
 (vehicles/controller.toml via flightsw.controller_params), the trajectory limits and the
 autopilot's own settings (vehicles/autopilot.toml). One float parameter per component (names of
 at most 16 characters, PX4 style). Every parameter is MAV_PARAM_TYPE_REAL32, also the switches
-and modes (0/1, -1/+1, 0/1/2): with MAV_AUTOPILOT_PX4 in the heartbeat, QGroundControl and MAVSDK
-read INT32 parameters byte-wise, and REAL32 alone reads the same in every tool.
+and modes (0/1, -1/+1, 0/1/2, NAV_DLL_ACT's PX4 numbers 0/1/3): with MAV_AUTOPILOT_PX4 in the
+heartbeat, QGroundControl and MAVSDK read INT32 parameters byte-wise, and REAL32 alone reads the
+same in every tool.
 
 PARAM_SET: the value must be finite, of type REAL32, inside the parameter's range, integral
 where the parameter is a switch, and the whole parameter set must pass the loader's checks
@@ -31,6 +32,7 @@ from typing import Any
 from protocol import mavlink_vamex as mav
 
 from .controller_params import ControllerParamsError, validate
+from .failsafe import NAV_DLL_ACT
 
 REPLY = "reply"
 BROADCAST = "broadcast"
@@ -119,7 +121,10 @@ PARAMS: tuple[ParamDef, ...] = tuple(
        _f("FSW_LND_HGT", "a", ("land_detect_height_m",), 0.0, 5.0, True, doc="land detector: height tolerance [m]"),
        _f("FSW_LND_SPD", "a", ("land_detect_speed_m_s",), 0.0, 5.0, True, doc="land detector: speed below [m/s]"),
        _f("FSW_LND_TIME", "a", ("land_detect_time_s",), 0.0, 60.0, doc="land detector: for this long [s]"),
-       _f("FSW_HIL_TMO", "a", ("hil_timeout_s",), 0.0, 60.0, True, doc="HIL data lost after [s] (wall clock)")]
+       _f("FSW_HIL_TMO", "a", ("hil_timeout_s",), 0.0, 60.0, True, doc="HIL data lost after [s] (wall clock)"),
+       _f("COM_DL_LOSS_T", "a", ("gcs_loss_timeout_s",), 1.0, 300.0, True, doc="ground station lost after [s] (wall clock)"),
+       ParamDef("NAV_DLL_ACT", "a", ("gcs_loss_action",), None, "choice", 0, 3, choices=NAV_DLL_ACT,
+                doc="GCS-loss failsafe: 0 continue, 1 hold, 3 land (PX4 numbers; 2 return refused)")]
 )
 assert all(len(p.name) <= 16 for p in PARAMS)
 assert len({p.name for p in PARAMS}) == len(PARAMS)
@@ -196,6 +201,8 @@ class ParamProtocol:
             new = int(v)
         else:
             new = d.choices[int(v)]
+            if not new:                     # a value of PX4's enum that this vehicle lacks
+                return False, f"{name}: {v:g} is not available on this vehicle"
         if d.ground_only and self.ap.flying:
             return False, f"{name}: only on the ground"
         target = self._target(d)

@@ -107,6 +107,11 @@ def test_setting_the_same_value_keeps_the_files_exact_number(rig):
     ("OPT_TVA_SIGN", 0.0, "-1 or +1"),
     ("SAT_MIN_FRAC", 0.95, "min_thrust_fraction"),   # must be below command_fraction (0.93)
     ("FSW_IDLE", 0.5, "not in"),
+    ("MIS_TAKEOFF_ALT", -math.inf, "not finite"),   # autopilot settings ...
+    ("COM_DISARM_LAND", 601.0, "not in"),
+    ("TRJ_SPD_XY", 50.0, "not in"),                 # ... and trajectory limits too
+    ("TRJ_GROUND_Z", 0.5, "not in"),
+    ("TRJ_ACC_Z", 0.0, "not in"),
 ])
 def test_a_refused_set_changes_nothing_and_echoes_the_old_value(rig, name, value, why):
     ap, pp = rig
@@ -115,8 +120,11 @@ def test_a_refused_set_changes_nothing_and_echoes_the_old_value(rig, name, value
     (to, m), = param_set(pp, name, value)
     assert to == REPLY and m.param_id == name and m.param_value == f32(old)
     assert ap.p.tobytes() == before.tobytes() and pp.value(name) == old
+    assert (ap.config, ap.limits) == (CFG, LIMITS)
     (sev, text), = pp.events
     assert sev == mav.MAV_SEVERITY_WARNING and why in text and name in text
+    (to, m), = pp.handle(wire(mav.MAVLink_param_request_read_message(1, 1, name.encode(), -1)))
+    assert m.param_value == f32(old)                # a read afterwards: still the old value
 
 
 def test_wrong_type_and_unknown_id_are_refused(rig):
