@@ -63,6 +63,11 @@ def _whole(v: float) -> bool:
     return math.isfinite(v) and v == int(v)
 
 
+def _msg_id(v: float) -> bool:
+    """A MAVLink message id as a command parameter (a whole number 0..65535 in MESSAGE_INTERVAL)."""
+    return _whole(v) and 0 <= v <= 0xFFFF
+
+
 class CommandHandler:
     def __init__(self, autopilot, telemetry, streams, system_id: int, component_id: int = 1):
         self.ap = autopilot
@@ -72,6 +77,7 @@ class CommandHandler:
         self.component_id = component_id
         self.events: list[tuple[int, str]] = []
         self._last: dict[tuple, tuple] = {}     # (sys, comp, command) -> (params, replies, time)
+        self.refused = 0                        # commands answered other than ACCEPTED (--stats)
 
     def _refuse(self, result: int, command: int, why: str) -> tuple[int, list]:
         self.events.append((SEV_WARNING, f"{_cmd_name(command)}: {_RESULT_NAMES[result]}: {why}"[:150]))
@@ -100,6 +106,8 @@ class CommandHandler:
         return []
 
     def _ack(self, msg, command: int, result: int):
+        if result != ACCEPTED:
+            self.refused += 1
         return mav.MAVLink_command_ack_message(command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
 
     def _command(self, msg, command: int, params, frame, confirmation: int, now: float, hil_fresh: bool):
@@ -152,7 +160,7 @@ class CommandHandler:
             res, _ = ap.set_current(int(p[0]))
             return res, [(BROADCAST, self.tm.mission_current())] if res == ACCEPTED else []
         if command == CMD.MAV_CMD_SET_MESSAGE_INTERVAL:
-            if not _whole(p[0]):
+            if not _msg_id(p[0]):
                 return self._refuse(DENIED, command, f"message id {p[0]:g}")
             mid = int(p[0])
             if mid == ID_HEARTBEAT:
@@ -161,13 +169,13 @@ class CommandHandler:
                 return self._refuse(DENIED, command, f"message {mid} interval {p[1]:g} us")
             return ACCEPTED, []
         if command == CMD.MAV_CMD_GET_MESSAGE_INTERVAL:
-            if not _whole(p[0]):
+            if not _msg_id(p[0]):              # MESSAGE_INTERVAL.message_id is a uint16
                 return self._refuse(DENIED, command, f"message id {p[0]:g}")
             mid = int(p[0])
             iv = 1_000_000 if mid == ID_HEARTBEAT else self.streams.get_interval(mid)
             return ACCEPTED, [(REPLY, mav.MAVLink_message_interval_message(mid, iv))]
         if command == CMD.MAV_CMD_REQUEST_MESSAGE:
-            if not _whole(p[0]):
+            if not _msg_id(p[0]):
                 return self._refuse(DENIED, command, f"message id {p[0]:g}")
             mid = int(p[0])
             if mid not in ONE_SHOT:

@@ -29,7 +29,8 @@ stays and the ground station gets a MISSION_ACK with the reason:
                                    MAV_MISSION_OPERATION_CANCELLED
     GCS sends MISSION_ACK          upload cancelled
 An item out of sequence (a duplicate or one ahead) is ignored and the expected seq requested
-again. The legacy MISSION_ITEM (float x/y) is accepted in an upload like MISSION_ITEM_INT
+again; more than RETRIES of them in a row (or mixed with timeouts) end the upload with
+MAV_MISSION_INVALID_SEQUENCE, so that a ground station sending only wrong items cannot hold it. The legacy MISSION_ITEM (float x/y) is accepted in an upload like MISSION_ITEM_INT
 (documented choice; PX4 refuses it): its float32 degrees resolve 2^-18 deg here (up to 0.2 m),
 which is why MISSION_ITEM_INT is what we request and advertise (MISSION_INT). A lost final ACK is sent again when the ground station
 repeats the last item. MISSION_COUNT 0 clears the mission.
@@ -233,6 +234,10 @@ class MissionProtocol:
         expected = len(up.items)
         if mtype != TYPE_MISSION or seq != expected:
             self.ignored += 1
+            up.tries += 1               # counted like a timeout: a GCS sending only wrong items
+            if up.tries > self.retries:  # must not hold the upload (and other GCSs) forever
+                return self._fail(R.MAV_MISSION_INVALID_SEQUENCE,
+                                  f"item {seq} out of sequence, {expected} expected, {up.tries} times")
             return [self._request(up, now)]
         try:
             item = item_from_message(msg)

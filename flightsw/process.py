@@ -10,8 +10,8 @@ QGroundControl/MAVProxy listening on 14550, udpin:HOST:PORT to be reached, e.g. 
 One thread, one loop: wait for the simulator (at most 5 ms), answer its state at once (the hot
 path: decode, control step, encode, one send), then poll the ground-station links (every 5 ms)
 and run the wall-clock work (every 20 ms: heartbeat, status streams, mission-upload timeouts,
-detection of a lost simulator). Zenoh links with the same session settings share one session.
-See docs/processes.md.
+detection of a lost simulator, the ground-station loss failsafe). Zenoh links with the same
+session settings share one session. See docs/processes.md.
 """
 from __future__ import annotations
 
@@ -26,13 +26,16 @@ from urllib.parse import parse_qs
 import numpy as np
 
 from protocol import mavlink_vamex as mav
+from protocol.link_zenoh import SESSION_PARAMS, open_session
 from protocol.links import LinkError, open_link
 from protocol.missions import MissionFileError, load_mission
+from protocol.signing import Signer, load_key
 
 from . import controller as C
 from .autopilot import Autopilot
 from .autopilot_config import DEFAULT_AUTOPILOT, AutopilotConfigError, load_autopilot_config
 from .commands import CommandHandler
+from .failsafe import GcsWatch
 from .controller_params import DEFAULT_CONTROLLER, ControllerParamsError, load_controller_params
 from .mission_protocol import MissionProtocol
 from .param_protocol import BROADCAST, ParamProtocol
@@ -44,14 +47,17 @@ ID_ROPE_STATE = mav.MAVLINK_MSG_ID_ROPE_STATE
 SIM_WAIT_S = 0.005          # longest wait for the simulator before the ground stations are polled
 GCS_POLL_S = 0.005
 TICK_S = 0.02
-GCS_TIMEOUT_S = 5.0         # a ground station that sent HEARTBEATs is reported lost after this (no failsafe)
 ROPE_WAIT_S = 0.05          # a HIL state whose ROPE_STATE has not come after this is answered alone
 
 MISSION_MSGS = frozenset({"MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_REQUEST_LIST",
                           "MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_CLEAR_ALL", "MISSION_ACK"})
 PARAM_MSGS = frozenset({"PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET"})
 COMMAND_MSGS = frozenset({"COMMAND_LONG", "COMMAND_INT", "SET_MODE", "MISSION_SET_CURRENT", "TIMESYNC"})
-_SESSION_KEYS = ("mode", "scouting", "multicast", "listen", "connect", "config")
+# with --gcs-key, the only messages taken from a ground station without a valid signature: reads
+# (docs/processes.md). A GCS HEARTBEAT is not one: an unsigned station never counts as connected.
+UNSIGNED_READS = frozenset({mav.MAVLINK_MSG_ID_PARAM_REQUEST_LIST, mav.MAVLINK_MSG_ID_PARAM_REQUEST_READ,
+                            mav.MAVLINK_MSG_ID_MISSION_REQUEST_LIST, mav.MAVLINK_MSG_ID_MISSION_REQUEST_INT,
+                            mav.MAVLINK_MSG_ID_MISSION_REQUEST, mav.MAVLINK_MSG_ID_TIMESYNC})
 
 
 def _zenoh_session_key(url: str):
@@ -59,43 +65,12 @@ def _zenoh_session_key(url: str):
     if not url.startswith("zenoh/"):
         return None
     q = parse_qs(url.partition("?")[2], keep_blank_values=True)
-    return tuple((k, tuple(q[k])) for k in _SESSION_KEYS if k in q)
-
-
-def _flag(value: str, name: str, url: str) -> bool:
-    v = value.strip().lower()
-    if v in ("1", "true", "on", "yes"):
-        return True
-    if v in ("0", "false", "off", "no"):
-        return False
-    raise LinkError(f"{url}: {name}={value!r} is not on/off")
-
-
-def _open_zenoh_session(url: str):
-    import zenoh
-
-    from protocol.link_zenoh import session_config
-    q = parse_qs(url.partition("?")[2], keep_blank_values=True)
-    kw = {}
-    if "mode" in q:
-        kw["mode"] = q["mode"][-1]
-    for key in ("scouting", "multicast"):
-        if key in q:
-            kw["multicast_scouting"] = _flag(q[key][-1], key, url)
-    for key in ("listen", "connect"):
-        if key in q:
-            kw[key] = [ep for v in q[key] for ep in v.split(",") if ep]
-    if "config" in q:
-        kw["config_file"] = q["config"][-1]
-    try:
-        return zenoh.open(session_config(**kw))
-    except Exception as exc:
-        raise LinkError(f"{url}: cannot open zenoh session: {exc}") from None
+    return tuple((k, tuple(q[k])) for k in SESSION_PARAMS if k in q)
 
 
 class FlightSoftware:
     def __init__(self, ap: Autopilot, sim_url: str, gcs_urls: list[str], system_id: int,
-                 verbose: bool = True, keep_timings: bool = False):
+                 verbose: bool = True, keep_timings: bool = False, gcs_key: bytes | None = None):
         self.ap = ap
         self.system_id = system_id
         self.verbose = verbose
@@ -121,12 +96,12 @@ class FlightSoftware:
         self.gcs_errors = 0
         self.sim_ignored = 0
         self.sim_errors = 0
-        self._gcs_heard: dict = {}        # (link, sysid, compid) -> wall time of its last HEARTBEAT
-        self._gcs_lost: set = set()
+        self.gcs_watch = GcsWatch()       # peers (link, sysid, compid): loss and its failsafe
         self.work_ns = 0
         self.work_n = 0
         self.send_ns = 0
         self.timings: list[int] | None = [] if keep_timings else None
+        self.signer: Signer | None = None
         try:
             self.sim = self._open(sim_url)
             for url in gcs_urls:
@@ -134,6 +109,31 @@ class FlightSoftware:
         except Exception:
             self.close()
             raise
+        self._refused_told = [0] * len(self.gcs)
+        if gcs_key is not None:
+            self._sign_gcs_links(gcs_key)
+
+    def _sign_gcs_links(self, key: bytes) -> None:
+        """MAVLink 2 signing on the ground-station links (the simulator's stays unsigned). One
+        Signer for all, so that a frame captured on one link is a replay on the others."""
+        self.signer = Signer(key)
+        for idx, link in enumerate(self.gcs):
+            link.enable_signing(self.signer, link_id=idx % 256, accept_unsigned=UNSIGNED_READS.__contains__)
+
+    def _report_refusals(self) -> None:
+        """Tell when a link's refused frames reach 1, 2, 4, 8, ...: the first one at once, a
+        flood in a few lines."""
+        for idx, link in enumerate(self.gcs):
+            n = link.stats.rx_refused
+            if n > 0 and n >= 2 * self._refused_told[idx]:
+                self._refused_told[idx] = n
+                self.ap.events.append((mav.MAV_SEVERITY_WARNING, f"signing: refused {n} unsigned or badly "
+                                       f"signed frame(s) on GCS link {idx}"))
+
+    def signing_summary(self) -> str:
+        return "; ".join(f"GCS link {i}: {s.rx_signed} signed, refused {s.rx_refused} (unsigned {s.rx_unsigned}, "
+                         f"bad signature {s.rx_bad_signature}, replayed {s.rx_replayed})"
+                         for i, s in enumerate(link.stats for link in self.gcs))
 
     # --- links ------------------------------------------------------------------------------
     def _open(self, url: str):
@@ -141,7 +141,7 @@ class FlightSoftware:
         key = _zenoh_session_key(url)
         if key is not None:
             if key not in self._sessions:
-                self._sessions[key] = _open_zenoh_session(url)
+                self._sessions[key] = open_session(url)
             kw["session"] = self._sessions[key]
         return open_link(url, **kw)
 
@@ -195,42 +195,41 @@ class FlightSoftware:
 
     # --- simulator (hot path) -------------------------------------------------------------------
     def _on_sim(self, msgs, now: float) -> None:
-        try:
-            self._on_sim_messages(msgs, now)
-        except Exception as e:                 # nothing the simulator sends may stop the vehicle
-            self.sim_errors += 1
-            if self.verbose:
-                print(f"vamex-fsw[{self.system_id}]: simulator message ignored: {e!r}", file=sys.stderr, flush=True)
+        for m in msgs:                         # one message that raises must not cost the rest
+            try:
+                self._on_sim_message(m, now)
+            except Exception as e:             # nothing the simulator sends may stop the vehicle
+                self.sim_errors += 1
+                if self.verbose:
+                    print(f"vamex-fsw[{self.system_id}]: simulator message ignored: {e!r}", file=sys.stderr, flush=True)
 
-    def _on_sim_messages(self, msgs, now: float) -> None:
-        sysid = self.system_id
-        for m in msgs:
-            mid = m.id
-            if m.get_srcSystem() != sysid:
-                self.sim_ignored += 1
-                continue
-            if mid == ID_HIL_STATE:
-                pr = self._pending_rope
-                if pr is not None and pr.time_usec == m.time_usec:
-                    self._pending_rope = None
-                    self._exchange(m, pr, now)
-                else:
-                    ph = self._pending_hil
-                    if ph is not None and ph.time_usec != m.time_usec and not self._rope_seen:
-                        self._exchange(ph, None, now)   # a simulator without rope telemetry
-                    if ph is None or ph.time_usec != m.time_usec:
-                        self._pending_since = now
-                    self._pending_hil = m
-            elif mid == ID_ROPE_STATE:
-                self._rope_seen = True
-                ph = self._pending_hil
-                if ph is not None and ph.time_usec == m.time_usec:
-                    self._pending_hil = None
-                    self._exchange(ph, m, now)
-                else:
-                    self._pending_rope = m
+    def _on_sim_message(self, m, now: float) -> None:
+        mid = m.get_msgId()                    # not m.id: a field named "id" (HIL_GPS, STATUSTEXT) hides it
+        if m.get_srcSystem() != self.system_id:
+            self.sim_ignored += 1
+            return
+        if mid == ID_HIL_STATE:
+            pr = self._pending_rope
+            if pr is not None and pr.time_usec == m.time_usec:
+                self._pending_rope = None
+                self._exchange(m, pr, now)
             else:
-                self.sim_ignored += 1
+                ph = self._pending_hil
+                if ph is not None and ph.time_usec != m.time_usec and not self._rope_seen:
+                    self._exchange(ph, None, now)   # a simulator without rope telemetry
+                if ph is None or ph.time_usec != m.time_usec:
+                    self._pending_since = now
+                self._pending_hil = m
+        elif mid == ID_ROPE_STATE:
+            self._rope_seen = True
+            ph = self._pending_hil
+            if ph is not None and ph.time_usec == m.time_usec:
+                self._pending_hil = None
+                self._exchange(ph, m, now)
+            else:
+                self._pending_rope = m
+        else:
+            self.sim_ignored += 1
 
     def _exchange(self, hil, rope, now: float) -> None:
         t0 = time.perf_counter_ns()
@@ -296,11 +295,7 @@ class FlightSoftware:
                 elif t in COMMAND_MSGS:
                     self._send_replies(link, self.ch.handle(m, now, self._hil_fresh))
                 elif t == "HEARTBEAT" and m.type == mav.MAV_TYPE_GCS:
-                    peer = (idx, src, comp)
-                    if peer in self._gcs_lost:
-                        self._gcs_lost.discard(peer)
-                        self.ap.events.append((mav.MAV_SEVERITY_INFO, f"ground station {src} regained"))
-                    self._gcs_heard[peer] = now
+                    self.ap.events.extend(self.gcs_watch.heartbeat((idx, src, comp), now))
                 else:
                     self.gcs_ignored += 1      # HEARTBEAT and what this vehicle does not use
             except Exception as e:             # a malformed message must never stop the vehicle
@@ -315,8 +310,10 @@ class FlightSoftware:
             if msgs:
                 self._on_gcs(idx, link, msgs, now)
         errs = self.gcs_errors + self.sim_errors + sum(l.stats.rx_bad_crc + l.stats.rx_unknown + l.stats.rx_truncated
-                                     for l in self.gcs + [self.sim])
+                                     + l.stats.rx_refused for l in self.gcs + [self.sim])
         self.tm.errors_comm = errs
+        if self.signer is not None:
+            self._report_refusals()
 
     # --- wall clock -------------------------------------------------------------------------------
     def _tick(self, now: float) -> None:
@@ -326,10 +323,13 @@ class FlightSoftware:
         if self._pending_hil is not None and not self._rope_seen and now - self._pending_since > ROPE_WAIT_S:
             ph, self._pending_hil = self._pending_hil, None
             self._exchange(ph, None, now)
-        for peer, heard in self._gcs_heard.items():
-            if peer not in self._gcs_lost and now - heard > GCS_TIMEOUT_S:
-                self._gcs_lost.add(peer)
-                ap.events.append((mav.MAV_SEVERITY_WARNING, f"ground station {peer[1]} lost (no HEARTBEAT)"))
+        cfg = ap.config
+        events, change = self.gcs_watch.check(now, cfg.gcs_loss_timeout_s, cfg.gcs_loss_action, ap.mode)
+        ap.events.extend(events)
+        if change == "hold":                  # the ground-station loss failsafe (flightsw/failsafe.py)
+            ap.hold()
+        elif change == "land":
+            ap.land()
         fresh = self._hil_wall is not None and now - self._hil_wall < ap.config.hil_timeout_s
         if fresh != self._hil_fresh:
             self._set_fresh(fresh)
@@ -379,6 +379,16 @@ class FlightSoftware:
             s += f", median {np.median(a):.1f} us, p99 {np.percentile(a, 99):.1f} us, max {a.max():.0f} us"
         return s + f"; transport send mean {self.send_ns / n / 1000.0:.1f} us"
 
+    def rx_summary(self) -> str:
+        """What came in and what was dropped, per link (--stats): the garbage is counted here."""
+        parts = []
+        for name, link in [(f"gcs{i}", l) for i, l in enumerate(self.gcs)] + [("sim", self.sim)]:
+            c = link.stats
+            parts.append(f"{name} rx {c.rx_frames} frames, {c.rx_bad_crc} bad crc, {c.rx_truncated} truncated, "
+                         f"{c.rx_unknown} unknown, {c.rx_bad_bytes} bad bytes")
+        return ("; ".join(parts) + f"; messages ignored gcs {self.gcs_ignored} sim {self.sim_ignored}, "
+                f"handler errors gcs {self.gcs_errors} sim {self.sim_errors}, commands refused {self.ch.refused}")
+
 
 def _warm_up(ap: Autopilot) -> None:
     """Load the compiled controller before the first state arrives (numba's cache)."""
@@ -406,6 +416,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, default=None, help="exit after this many wall seconds")
     p.add_argument("--stats", action="store_true", help="print the own work per exchange at exit")
     p.add_argument("--quiet", action="store_true", help="do not print status texts on stderr")
+    p.add_argument("--gcs-key", type=Path, default=None, metavar="FILE",
+                   help="MAVLink 2 signing key file (vamex-gcs keygen FILE): sign to the ground stations, "
+                        "refuse their unsigned commands, mission and parameter writes")
     return p
 
 
@@ -428,6 +441,7 @@ def main(argv: list[str] | None = None) -> int:
         cfg, limits = load_autopilot_config(args.config)
         mission = load_mission(args.mission) if args.mission is not None else None
         ap = Autopilot(cp, cfg, limits, rate_hz=args.rate, autostart=args.autostart, mission=mission)
+        gcs_key = load_key(args.gcs_key) if args.gcs_key is not None else None
     except (ControllerParamsError, AutopilotConfigError, MissionFileError, ValueError) as e:
         print(f"vamex-fsw: {e}", file=sys.stderr)
         return 2
@@ -437,7 +451,8 @@ def main(argv: list[str] | None = None) -> int:
     gcs_urls = args.gcs if args.gcs is not None else [f"zenoh/vamex/{n}?role=fsw-gcs"]
     gcs_urls = [u for u in gcs_urls if u.lower() != "none"]
     try:
-        fsw = FlightSoftware(ap, sim_url, gcs_urls, n, verbose=not args.quiet, keep_timings=args.stats)
+        fsw = FlightSoftware(ap, sim_url, gcs_urls, n, verbose=not args.quiet, keep_timings=args.stats,
+                             gcs_key=gcs_key)
     except LinkError as e:
         print(f"vamex-fsw: {e}", file=sys.stderr)
         return 1
@@ -446,12 +461,16 @@ def main(argv: list[str] | None = None) -> int:
     if not args.quiet:
         what = f", mission {args.mission} ({ap.mission_count} items)" if mission is not None else ""
         print(f"vamex-fsw[{n}]: sim {sim_url}, gcs {', '.join(gcs_urls) or 'none'}, "
-              f"{ap.rate_hz:g} Hz{what}{', autostart' if args.autostart else ''}", file=sys.stderr, flush=True)
+              f"{ap.rate_hz:g} Hz{what}{', autostart' if args.autostart else ''}"
+              f"{', signed (' + str(args.gcs_key) + ')' if gcs_key else ''}", file=sys.stderr, flush=True)
     try:
         fsw.run(args.duration)
     finally:
         if args.stats:
             print(f"vamex-fsw[{n}]: {fsw.summary()}", file=sys.stderr, flush=True)
+            print(f"vamex-fsw[{n}]: received: {fsw.rx_summary()}", file=sys.stderr, flush=True)
+        if fsw.signer is not None:
+            print(f"vamex-fsw[{n}]: signing: {fsw.signing_summary()}", file=sys.stderr, flush=True)
         fsw.close()
     return 0
 

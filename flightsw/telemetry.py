@@ -51,6 +51,7 @@ DEFAULT_STREAMS = {
 # messages REQUEST_MESSAGE (512) can ask for once: the streams plus these
 ONE_SHOT = frozenset(DEFAULT_STREAMS) | {ID_AUTOPILOT_VERSION, ID_HEARTBEAT}
 HEARTBEAT_INTERVAL_S = 1.0
+INT32_MAX = 2 ** 31 - 1
 
 CAPABILITIES = (mav.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT | mav.MAV_PROTOCOL_CAPABILITY_MISSION_INT
                 | mav.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT | mav.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
@@ -99,7 +100,7 @@ class Streams:
             if iv != -1:
                 return False
             iv = -1
-        elif iv < 1000:          # faster than 1 kHz: refused
+        elif iv < 1000 or iv > INT32_MAX:   # faster than 1 kHz, or beyond MESSAGE_INTERVAL's int32: refused
             return False
         self.interval[msg_id] = iv
         self._next[msg_id] = 0
@@ -250,7 +251,8 @@ class Telemetry:
             return None
         _, _, yaw = euler_zyx(ap.meas[6:10])
         hdg = int(round(math.degrees(yaw) * 100.0)) % 36000
-        return mav.MAVLink_global_position_int_message(self._ms(), h.lat, h.lon, h.alt, h.alt - self._home[2],
+        rel = min(max(h.alt - self._home[2], -INT32_MAX - 1), INT32_MAX)   # alt near int32's ends
+        return mav.MAVLink_global_position_int_message(self._ms(), h.lat, h.lon, h.alt, rel,
                                                        h.vx, h.vy, h.vz, hdg)
 
     def position_target(self):

@@ -512,6 +512,42 @@ def test_message_intervals_and_one_shot_requests():
     assert ts[0][1].ts1 == 123 and ts[0][1].tc1 == 2_500_000_000
 
 
+def test_message_ids_beyond_uint16_and_intervals_beyond_int32_are_denied_and_every_reply_packs():
+    """Found by tests/test_fsw_fuzz.py: GET_MESSAGE_INTERVAL of a message id beyond uint16, or
+    after a SET of an interval beyond int32, built a MESSAGE_INTERVAL that could not be packed,
+    so the COMMAND_ACK packed with it was never sent."""
+    rig = CmdRig()
+    packer = mav.MAVLink(None, 1, 1)
+    get, set_, req = (mav.MAV_CMD_GET_MESSAGE_INTERVAL, mav.MAV_CMD_SET_MESSAGE_INTERVAL,
+                      mav.MAV_CMD_REQUEST_MESSAGE)
+    for mid in (65536, 70000.0, 1e20, -1.0, -5.0):
+        for command in (get, set_, req):
+            assert rig.long(command, mid, 50_000)[0] == DENIED
+    att = mav.MAVLINK_MSG_ID_ATTITUDE
+    for iv in (2.0 ** 31, 3e9, 1e30):
+        assert rig.long(set_, att, iv)[0] == DENIED
+    assert rig.long(set_, att, 2.0 ** 30)[0] == ACCEPTED
+    for mid in (att, 65535, mav.MAVLINK_MSG_ID_HEARTBEAT):
+        res, out = rig.long(get, mid)
+        assert res == ACCEPTED and out[0].message_id == mid and out[0].pack(packer)
+    assert rig.long(get, att)[1][0].interval_us == 2 ** 30
+
+
+def test_global_position_packs_at_the_ends_of_the_altitude_range():
+    """Found by tests/test_fsw_fuzz.py: a HIL state with alt near int32's ends made
+    GLOBAL_POSITION_INT.relative_alt (alt - home) overflow, so that telemetry could not be sent."""
+    rig = CmdRig()
+    rig.fly(0.1)
+    packer = mav.MAVLink(None, 1, 1)
+    for k, alt in enumerate((2 ** 31 - 1, -2 ** 31)):
+        hil, rope = rig.sim.messages(rig.sim.t_us + 4000 * k)
+        hil.alt = alt
+        rig.ap.step(hil, rope)
+        gp = rig.tm.global_position()
+        assert gp.alt == alt and gp.relative_alt == min(max(alt + 4_906_000, -2 ** 31), 2 ** 31 - 1)
+        assert gp.pack(packer)
+
+
 def test_telemetry_reports_the_mode_the_state_and_long_texts_in_chunks():
     rig = CmdRig(autostart=True, mission=load_mission(SHORT_HOP))
     rig.fly(10.0)

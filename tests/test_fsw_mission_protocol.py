@@ -253,3 +253,123 @@ def test_a_take_off_to_zero_metres_is_refused_as_param7():
     rig.send(item_msg(SHORT_HOP.items[0]))
     _ack(rig.send(item_msg(bad, seq=1)), R.MAV_MISSION_INVALID_PARAM7)
     assert rig.ap.mission.items == DIGITAL8.items
+
+
+# --- broken uploads (docs/reliability.md): the old mission stays, the answer is the right result ---
+def download(rig, src=GCS) -> list:
+    """The vehicle's mission as a ground station downloads it (MISSION_REQUEST_LIST, then
+    MISSION_REQUEST_INT per item, MISSION_ACK), 'current' cleared."""
+    count = _only(rig.send(mav.MAVLink_mission_request_list_message(1, 1, 0), src), "MISSION_COUNT").count
+    items = []
+    for seq in range(count):
+        m = _only(rig.send(mav.MAVLink_mission_request_int_message(1, 1, seq, 0), src), "MISSION_ITEM_INT")
+        items.append(replace(MissionItem.from_mavlink(m), current=0))
+    assert rig.send(mav.MAVLink_mission_ack_message(1, 1, 0, 0), src) == []
+    return items
+
+
+def _give_up(rig):
+    """The ground station falls silent: re-requests, then OPERATION_CANCELLED (sooner when
+    wrong items have already used up some of the RETRIES)."""
+    out = []
+    for _ in range(RETRIES + 1):
+        out = rig.tick(TIMEOUT_S * 1.01)
+        if any(m.get_type() == "MISSION_ACK" for m in out):
+            break
+    return out
+
+
+def _count_too_big(rig):
+    _ack(rig.count(65535), R.MAV_MISSION_NO_SPACE)
+    return rig.count(1001)                                      # MAX_ITEMS + 1
+
+
+def _count_more_than_sent(rig):
+    rig.count(len(SHORT_HOP.items) + 2)
+    for it in SHORT_HOP.items:
+        out = rig.send(item_msg(it))
+    assert _only(out, "MISSION_REQUEST_INT").seq == len(SHORT_HOP.items)   # it waits for item 4
+    assert download(rig, GCS2) == list(DIGITAL8.items)           # (another GCS: our ACK would cancel)
+    return _give_up(rig)
+
+
+def _out_of_sequence(rig):
+    rig.count(4)
+    rig.send(item_msg(SHORT_HOP.items[0]))
+    for seq in (2, 3, 3, 2):                                    # ahead of the expected item 1
+        assert _only(rig.send(item_msg(SHORT_HOP.items[seq])), "MISSION_REQUEST_INT").seq == 1
+    assert download(rig, GCS2) == list(DIGITAL8.items)           # (another GCS: our ACK would cancel)
+    return _give_up(rig)
+
+
+def _only_wrong_items(rig):
+    # a GCS that answers every request with a wrong item must not hold the upload: after
+    # RETRIES re-requests the next wrong item ends it (no waiting for a timeout)
+    rig.count(4)
+    rig.send(item_msg(SHORT_HOP.items[0]))
+    for _ in range(RETRIES):
+        assert _only(rig.send(item_msg(SHORT_HOP.items[0])), "MISSION_REQUEST_INT").seq == 1
+    return rig.send(item_msg(SHORT_HOP.items[0]))
+
+
+def _duplicates(rig):
+    rig.count(4)
+    for seq in (0, 0, 1, 1, 0, 2):
+        out = rig.send(item_msg(SHORT_HOP.items[seq]))
+    assert _only(out, "MISSION_REQUEST_INT").seq == 3
+    assert download(rig, GCS2) == list(DIGITAL8.items)           # (another GCS: our ACK would cancel)
+    return _give_up(rig)
+
+
+def _timeout_halfway(rig):
+    rig.count(4)
+    rig.send(item_msg(SHORT_HOP.items[0]))
+    rig.send(item_msg(SHORT_HOP.items[1]))
+    return _give_up(rig)
+
+
+def _count_in_the_middle(rig):
+    rig.count(4)
+    rig.send(item_msg(SHORT_HOP.items[0]))
+    rig.send(item_msg(SHORT_HOP.items[1]))
+    denied = _only(rig.count(3, src=GCS2), "MISSION_ACK")       # another GCS: refused, ours goes on
+    assert (denied.type, denied.target_system) == (R.MAV_MISSION_DENIED, GCS2[0])
+    assert _only(rig.send(item_msg(SHORT_HOP.items[2])), "MISSION_REQUEST_INT").seq == 3
+    out = rig.count(4)                                          # the same GCS again: starts over
+    assert _only(out, "MISSION_REQUEST_INT").seq == 0
+    assert _only(rig.send(item_msg(SHORT_HOP.items[3])), "MISSION_REQUEST_INT").seq == 0   # old item 3: not taken
+    assert download(rig, GCS2) == list(DIGITAL8.items)           # (another GCS: our ACK would cancel)
+    return _give_up(rig)
+
+
+BROKEN_UPLOADS = {
+    "wrong count (too many)": (_count_too_big, R.MAV_MISSION_NO_SPACE),
+    "wrong count (more than sent)": (_count_more_than_sent, R.MAV_MISSION_OPERATION_CANCELLED),
+    "out of sequence": (_out_of_sequence, R.MAV_MISSION_OPERATION_CANCELLED),
+    "only wrong items": (_only_wrong_items, R.MAV_MISSION_INVALID_SEQUENCE),
+    "duplicates": (_duplicates, R.MAV_MISSION_OPERATION_CANCELLED),
+    "timeout halfway": (_timeout_halfway, R.MAV_MISSION_OPERATION_CANCELLED),
+    "MISSION_COUNT in the middle": (_count_in_the_middle, R.MAV_MISSION_OPERATION_CANCELLED),
+}
+
+
+@pytest.mark.parametrize("case", list(BROKEN_UPLOADS))
+def test_a_broken_upload_keeps_the_old_mission_and_gets_its_result(case):
+    breaks, code = BROKEN_UPLOADS[case]
+    rig = Rig()
+    _ack(breaks(rig), code)
+    assert rig.mp.upload is None
+    assert download(rig) == list(DIGITAL8.items)                # the old mission, item for item
+    assert any("upload" in t for _, t in rig.mp.events)         # and reported (STATUSTEXT)
+    # the protocol is not stuck: a good upload afterwards goes through
+    _ack(rig.upload(SHORT_HOP.items), R.MAV_MISSION_ACCEPTED)
+    assert download(rig) == list(SHORT_HOP.items)
+
+
+def test_duplicates_and_items_out_of_sequence_are_stored_once_in_order():
+    rig = Rig()
+    rig.count(4)
+    for seq in (0, 0, 2, 1, 1, 3, 2, 2, 3):
+        out = rig.send(item_msg(SHORT_HOP.items[seq]))
+    _ack(out, R.MAV_MISSION_ACCEPTED)
+    assert download(rig) == list(SHORT_HOP.items)

@@ -279,6 +279,22 @@ def test_garbage_on_both_links_is_ignored(vehicle):
     assert gcs.command(mav.MAV_CMD_REQUEST_MESSAGE, mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION).result == mav.MAV_RESULT_ACCEPTED
 
 
+def test_a_message_with_a_field_named_id_is_not_taken_for_a_hil_state(vehicle):
+    """Found by tests/test_fsw_fuzz.py: the simulator link dispatched on m.id, which a field
+    named "id" hides (HIL_GPS.id = 115 read as HIL_STATE_QUATERNION, STATUSTEXT.id = 61000 as
+    ROPE_STATE): such a frame was stepped as a (bad) state and answered."""
+    proc, gcs, sim_link = vehicle
+    t = 987_654_321
+    fake = mav.MAVLink_hil_gps_message(t, 3, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, id=mav.MAVLINK_MSG_ID_HIL_STATE_QUATERNION)
+    rope = mav.MAVLink_rope_state_message(t, 0, 0, -5, 0, 0, 0, 5, 0.1, 0, 0)
+    text = mav.MAVLink_statustext_message(6, b"not a rope", id=mav.MAVLINK_MSG_ID_ROPE_STATE)
+    sim_link.send_messages([fake, rope, text])
+    deadline = time.monotonic() + 0.5
+    while time.monotonic() < deadline:
+        assert not [m for m in sim_link.recv(0.05) if m.get_type() == "HIL_ACTUATOR_CONTROLS" and m.time_usec == t]
+    assert proc.poll() is None
+
+
 def test_a_ground_station_that_falls_silent_is_reported(vehicle):
     proc, gcs, _ = vehicle
     hb = mav.MAVLink_heartbeat_message(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, mav.MAV_STATE_ACTIVE, 3)
@@ -464,3 +480,33 @@ def test_short_hop_with_the_real_simulator_process(tmp_path):
     assert 600 < s["disarmed"] < 700                  # armed from t = 0 until the auto-disarm at 27.4 s
     texts = gcs.texts()
     assert any(t.startswith("AUTO.LAND LANDED") for t in texts), fsw_out[-2000:]
+
+
+def test_a_simulator_message_that_raises_does_not_cost_the_rest_of_its_batch(monkeypatch):
+    """Unit test of FlightSoftware._on_sim (the step is made to raise for one state): the other
+    states that came in the same receive are still answered, and the error is counted."""
+    from flightsw.process import FlightSoftware
+
+    name = f"unit-{uuid.uuid4().hex}"
+    sim_end = open_link(f"loopback:{name}")
+    fsw = FlightSoftware(Autopilot(load_controller_params(), *load_autopilot_config()), f"loopback:{name}", [], 1,
+                         verbose=False)
+    try:
+        stand = PlantStandIn()
+        step = fsw.ap.step
+
+        def step_or_raise(hil, rope):
+            if hil.time_usec == 4000:
+                raise RuntimeError("injected")
+            return step(hil, rope)
+
+        monkeypatch.setattr(fsw.ap, "step", step_or_raise)
+        batch = [m for t in (0, 4000, 8000) for m in stand.messages(t)]
+        for m in batch:
+            m.pack(mav.MAVLink(None, 1, 25))            # as received: source system 1
+        fsw._on_sim(batch, time.monotonic())
+        answered = [m.time_usec for m in sim_end.recv(0.5) if m.get_type() == "HIL_ACTUATOR_CONTROLS"]
+        assert answered == [0, 8000] and fsw.sim_errors == 1
+    finally:
+        fsw.close()
+        sim_end.close()
