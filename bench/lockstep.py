@@ -10,7 +10,6 @@ over zenoh (express, both transports) and UDP measured in the same run, and each
 Last line: lockstep_realtime_factor_250hz=<number>.
 """
 import json
-import socket
 import subprocess
 import sys
 import tempfile
@@ -142,7 +141,7 @@ def main():
     for rate in (250.0, 1000.0):
         d, ll = runs[("zenoh", rate)]["lockstep_wall_s"], runs[("zenoh-ll", rate)]["lockstep_wall_s"]
         print(f"zenoh {rate:.0f} Hz: low-latency transport / default = {ll / d:.2f} (wall time ratio)")
-    s = min((runs[(t, 250.0)] for t in ("zenoh", "zenoh-ll")), key=lambda r: r["lockstep_wall_s"])
+    s = runs[("zenoh", 250.0)]                   # the default transport, as vamex-sitl flies it
     print(f"lockstep_realtime_factor_250hz={s['sim_time_s'] / s['lockstep_wall_s']:.1f}")
 
 

@@ -21,12 +21,11 @@ import signal
 import sys
 import time
 from pathlib import Path
-from urllib.parse import parse_qs
 
 import numpy as np
 
 from protocol import mavlink_vamex as mav
-from protocol.link_zenoh import SESSION_PARAMS, open_session
+from protocol.link_zenoh import open_session, session_options
 from protocol.links import LinkError, open_link
 from protocol.missions import MissionFileError, load_mission
 from protocol.signing import Signer, load_key
@@ -64,8 +63,8 @@ def _zenoh_session_key(url: str):
     """The session-level part of a zenoh URL (links with equal keys share a session)."""
     if not url.startswith("zenoh/"):
         return None
-    q = parse_qs(url.partition("?")[2], keep_blank_values=True)
-    return tuple((k, tuple(q[k])) for k in SESSION_PARAMS if k in q)
+    # from the parsed options, so that scouting=off and scouting=0 share one session
+    return tuple(sorted((k, repr(v)) for k, v in session_options(url).items()))
 
 
 class FlightSoftware:

@@ -187,7 +187,9 @@ def _connected(args):
         conn.wait_vehicle()
         yield conn
     except NoAnswer as exc:
-        hint = conn.signing_hint()  # a vehicle that refuses unsigned commands just does not answer
+        # a vehicle that refuses unsigned commands just does not answer (VehicleNotFound gives
+        # its own hint; a lost link is not a refusal)
+        hint = conn.signing_hint() if type(exc) is NoAnswer else None
         if hint:
             raise type(exc)(f"{exc} ({hint})") from None
         raise

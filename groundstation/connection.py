@@ -36,7 +36,7 @@ from urllib.parse import parse_qs
 
 from protocol import mavlink_vamex as mv
 from protocol.links import Link, LinkError, open_link
-from protocol.signing import Signer, accept_everything
+from protocol.signing import IFLAG_SIGNED, Signer
 from protocol.tlog import TlogWriter
 
 from groundstation.errors import BadFile, GcsError, VehicleNotFound
@@ -177,11 +177,15 @@ class Connection:
                 raise GcsError(f"cannot open link: {exc}") from None
         self.link = link
         if key is not None:
-            # signed frames out; everything in, marked by get_signed(): a vehicle without a key
-            # still works, and refusing is the vehicle's part (docs/groundstation.md). A random
-            # link id makes each session its own signing stream: two at once (or two machines
-            # whose clocks differ) do not make each other's frames look like replays.
-            link.enable_signing(Signer(key), link_id=secrets.randbelow(256), accept_unsigned=accept_everything)
+            # signed frames out. In: frames with a wrong signature or an old timestamp are
+            # dropped (forged acks and telemetry); unsigned ones are taken until the vehicle has
+            # signed a frame correctly (a vehicle without a key still works), then dropped too.
+            # A random link id makes each session its own signing stream: two at once (or two
+            # machines whose clocks differ) do not make each other's frames look like replays
+            # (two sessions of one vehicle share an id with probability 1/256).
+            stats = link.stats
+            link.enable_signing(Signer(key), link_id=secrets.randbelow(256),
+                                accept_unsigned=lambda _msg_id: stats.rx_signed == 0)
         self.key = key
         self.vehicle_signs = False  # a frame of the vehicle carried a signature
         self.tap: Link | None = None
@@ -282,7 +286,7 @@ class Connection:
                 return False
         if m.get_srcComponent() != self.target_component:
             return False
-        if m.get_header().incompat_flags & 0x01:
+        if m.get_header().incompat_flags & IFLAG_SIGNED:
             self.vehicle_signs = True
 
         if not addressed_to(m, self.system_id, self.component_id):
@@ -386,7 +390,9 @@ class Connection:
         self._swallow_until = time.monotonic() + DISCOVERY_ACK_S
         if hb is None:
             others = sorted(s for s in self.heard_systems if s != self.vehicle_id)
-            if others:
+            if self.signing_hint():
+                hint = self.signing_hint()
+            elif others:
                 hint = f"heard system(s) {', '.join(map(str, others))} instead: wrong --vehicle?"
             else:
                 hint = "received nothing at all: is the flight software running, is --connect right?"

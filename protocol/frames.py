@@ -13,15 +13,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from protocol.signing import BAD_SIGNATURE, OK, UNSIGNED
+from protocol.signing import BAD_SIGNATURE, IFLAG_SIGNED, OK, SIGNATURE_LEN, UNSIGNED
 
 MAGIC_V2 = 0xFD
 MAGIC_V1 = 0xFE
 _HEADER_V2 = 10
 _HEADER_V1 = 6
 _CRC_LEN = 2
-_SIGNATURE_LEN = 13
-_IFLAG_SIGNED = 0x01
+_SIGNATURE_LEN = SIGNATURE_LEN
+_IFLAG_SIGNED = IFLAG_SIGNED
 
 
 def frame_length(buf: bytes | bytearray, i: int = 0) -> int | None:
@@ -93,8 +93,9 @@ class FrameParser:
     supplies the CRC_EXTRA table and the message classes. Use one parser per byte stream.
 
     ``signing`` (a protocol.signing.LinkSigning, or None for no checks) checks each decoded frame:
-    a correctly signed one is passed on with ``msg.get_signed()`` True; any other is passed on
-    unsigned-marked only if its message id is accepted unsigned, else dropped and counted.
+    a correctly signed one is passed on with ``msg.get_signed()`` True; an unsigned one only if
+    its message id is accepted unsigned; one with a bad signature or a replayed timestamp never
+    (MAVLink 2 signing spec). Dropped frames are counted.
     Without signing, ``get_signed()`` is always False (the signature is not checked).
     """
 
@@ -195,12 +196,12 @@ class FrameParser:
             return True
         if verdict == UNSIGNED:
             c.rx_unsigned += 1
-        elif verdict == BAD_SIGNATURE:
+            if sg.accept_unsigned(msg.get_msgId()):
+                return True
+        elif verdict == BAD_SIGNATURE:  # a forgery or another key: never passed on (the spec)
             c.rx_bad_signature += 1
         else:
             c.rx_replayed += 1
-        if sg.accept_unsigned(msg.get_msgId()):
-            return True
         c.rx_refused += 1
         return False
 

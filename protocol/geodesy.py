@@ -58,7 +58,6 @@ def ecef_to_geodetic(
     Not valid within a few km of the planet's centre, which no vehicle reaches.
     """
     b2 = a * a * (1.0 - e2)
-    b = math.sqrt(b2)
     ep2 = (a * a - b2) / b2  # second eccentricity squared
     p = math.hypot(x, y)
     f = 54.0 * b2 * z * z

@@ -14,12 +14,16 @@ pub_key/sub_key. One send() is one put(): the frames of a lockstep step travel a
 The session is a zenoh peer with no router by default, multicast scouting on so processes on one
 machine find each other; to span machines or to isolate test runs, turn scouting off and list
 listen/connect endpoints (``tcp/10.0.0.2:7447``). Publishers are declared express (no batching
-delay) and, by default, with congestion control BLOCK: zenoh's default DROP gives up on a sample
-that waits more than 1 ms for the transmit queue, which on a busy machine loses samples in bursts
-(measured: 158 of 6,000 frames sent ten at a time with the CPU saturated, 0 with BLOCK). BLOCK
-waits instead, for at most the transport's wait_before_close (5 s by default), after which zenoh
-closes the connection; a peer process that dies closes its socket, so a put never waits on it.
-``congestion=drop`` restores zenoh's default.
+delay). Congestion control (``congestion=block|drop``) depends on the role by default:
+
+* lockstep roles (sim, fsw): BLOCK. zenoh's DROP gives up on a sample that waits more than 1 ms
+  for the transmit queue, which on a busy machine loses samples in bursts (measured: 158 of
+  6,000 frames sent ten at a time with the CPU saturated, 0 with BLOCK). BLOCK waits instead, for
+  at most the transport's wait_before_close (5 s), after which zenoh closes the connection; in
+  lockstep the simulator waits for the answer anyway, and a peer that dies closes its socket.
+* ground-station roles (gcs, fsw-gcs) and explicit keys: DROP (zenoh's default). A stalled ground
+  station must never stall the single-threaded flight software (and with it the lockstep); the
+  MAVLink mission, parameter and command protocols re-send what is lost.
 """
 
 from __future__ import annotations
@@ -42,8 +46,9 @@ ROLE_KEYS = {
     "fsw-gcs": ("gcs/down", "gcs/up"),  # the flight software's ground-station side
 }
 
-# publisher congestion control by URL value (see the module docstring for why BLOCK by default)
+# publisher congestion control by URL value, and the default per role (see the module docstring)
 CONGESTION = {"block": zenoh.CongestionControl.BLOCK, "drop": zenoh.CongestionControl.DROP}
+DEFAULT_CONGESTION = {"sim": "block", "fsw": "block", "gcs": "drop", "fsw-gcs": "drop"}
 
 _TRUE = {"1", "true", "on", "yes"}
 _FALSE = {"0", "false", "off", "no"}
@@ -177,7 +182,7 @@ class ZenohLink(Link):
         config_file: str | None = None,
         lowlatency: bool | None = None,
         express: bool = True,
-        congestion: str = "block",
+        congestion: str | None = None,
         **kw,
     ) -> None:
         super().__init__(url, **kw)
@@ -192,8 +197,11 @@ class ZenohLink(Link):
             raise LinkError(f"{url}: give a role ({', '.join(ROLE_KEYS)}) or both pub_key and sub_key")
         if pub_key == sub_key:
             raise LinkError(f"{url}: publishing and subscribing on {pub_key} would hear ourselves")
+        if congestion is None:
+            congestion = DEFAULT_CONGESTION.get(role, "drop")
         if congestion not in CONGESTION:
             raise LinkError(f"{url}: congestion={congestion!r} is not one of {', '.join(CONGESTION)}")
+        self.congestion = congestion
         self.pub_key, self.sub_key = pub_key, sub_key
         self._owns_session = session is None
         if session is None:

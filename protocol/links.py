@@ -69,6 +69,7 @@ class LinkStats(RxCounters):
     tx_frames: int = 0  # frames in them
     tx_bytes: int = 0
     tx_dropped: int = 0  # send() calls dropped: no peer, peer gone, or transport error
+    tx_unpackable: int = 0  # messages left out of a send because a field does not fit its wire type
     rx_chunks: int = 0  # datagrams / samples / stream reads received
     rx_bytes: int = 0
     connects: int = 0  # peers accepted or (re)connected (TCP)
@@ -144,9 +145,9 @@ class Link(ABC):
     def enable_signing(self, signer: Signer, link_id: int = 0,
                        accept_unsigned: Callable[[int], bool] = accept_nothing) -> None:
         """MAVLink 2 signing from now on (protocol/signing.py): what pack() frames is signed with
-        link_id; received frames are checked, and one not correctly signed (unsigned, wrong
-        signature, replayed) is passed on only if accept_unsigned(msg_id), else dropped and
-        counted (stats.rx_refused). Raw bytes given to send() go out as they are."""
+        link_id; received frames are checked: an unsigned one is passed on only if
+        accept_unsigned(msg_id), one with a wrong signature or a replayed timestamp never; what
+        is dropped is counted (stats.rx_refused). Raw bytes given to send() go out as they are."""
         sg = LinkSigning(signer, link_id, accept_unsigned)
         self._parser.signing = sg
         self._signer = signer
@@ -161,7 +162,11 @@ class Link(ABC):
         for m in msgs:
             if signer is not None:
                 self.mav.signing.timestamp = signer.next_timestamp()
-            out.append(m.pack(self.mav))
+            try:
+                out.append(m.pack(self.mav))
+            except Exception:  # a field out of its wire range (struct.error, ...): skip only this one
+                self.stats.tx_unpackable += 1
+                continue
             self.mav.seq = (self.mav.seq + 1) % 256
         return b"".join(out)
 

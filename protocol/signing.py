@@ -129,16 +129,13 @@ def accept_nothing(_msg_id: int) -> bool:
     return False
 
 
-def accept_everything(_msg_id: int) -> bool:
-    return True
-
-
 @dataclass
 class LinkSigning:
     """What a link does with signatures: sign what it sends with link_id, check what it receives.
 
-    accept_unsigned(msg_id) decides about a frame that is not correctly signed (unsigned, wrong
-    signature or replayed): True passes it on (marked unsigned), False drops and counts it.
+    accept_unsigned(msg_id) decides about an unsigned frame: True passes it on (marked unsigned),
+    False drops and counts it. A frame with a wrong signature or a replayed timestamp is always
+    dropped and counted (the spec: the accept-unsigned rule is for unsigned packets only).
     """
 
     signer: Signer

@@ -236,25 +236,38 @@ class Vehicle:
 
 
 def start_vehicle(tmp_path) -> Vehicle:
+    """A flying vamex-fsw (it also exits by itself after --duration); on any failure while
+    starting, the process is stopped and the links closed before the error goes on."""
     bus = Bus.new(VID)
     udp_port = free_udp_port()
     group = ProcessGroup(tmp_path)
-    sim = open_link(bus.sim, source_system=VID, source_component=SIM_COMP)
-    group.start("fsw", console("vamex-fsw") + ["--vehicle-id", str(VID), "--sim", bus.fsw_sim, "--gcs", bus.fsw_gcs,
-                                               "--gcs", f"udpin:127.0.0.1:{udp_port}", "--stats"])
-    zgcs = Gcs(open_link(bus.gcs, source_system=PROBE[0], source_component=PROBE[1]))
-    ugcs = Gcs(open_link(f"udpout:127.0.0.1:{udp_port}", source_system=PROBE[0], source_component=PROBE[1]))
-    v = Vehicle(group, sim, zgcs, ugcs)
-    zgcs.wait("HEARTBEAT", lambda m: m.get_srcSystem() == VID, timeout=60.0)
-    # UDP: the flight software answers the last sender, so it must hear us first
-    assert ugcs.command(mav.MAV_CMD_REQUEST_MESSAGE, mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION).result == mav.MAV_RESULT_ACCEPTED
-    # in the air: arm, take off (NaN altitude = MIS_TAKEOFF_ALT), climb for 2 s
-    v.fly(ARM_STEP * v.stand.period_us * 1e-6)
-    assert zgcs.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == mav.MAV_RESULT_ACCEPTED
-    assert zgcs.command(mav.MAV_CMD_NAV_TAKEOFF, *[math.nan] * 7).result == mav.MAV_RESULT_ACCEPTED
-    v.fly(2.0)
-    assert v.last.mode & mav.MAV_MODE_FLAG_SAFETY_ARMED and max(v.last.controls[:6]) > 0.1
-    return v
+    links = []
+    try:
+        sim = open_link(bus.sim, source_system=VID, source_component=SIM_COMP)
+        links.append(sim)
+        group.start("fsw", console("vamex-fsw") + ["--vehicle-id", str(VID), "--sim", bus.fsw_sim, "--gcs", bus.fsw_gcs,
+                                                   "--gcs", f"udpin:127.0.0.1:{udp_port}", "--stats",
+                                                   "--duration", "900"])
+        zgcs = Gcs(open_link(bus.gcs, source_system=PROBE[0], source_component=PROBE[1]))
+        links.append(zgcs.link)
+        ugcs = Gcs(open_link(f"udpout:127.0.0.1:{udp_port}", source_system=PROBE[0], source_component=PROBE[1]))
+        links.append(ugcs.link)
+        v = Vehicle(group, sim, zgcs, ugcs)
+        zgcs.wait("HEARTBEAT", lambda m: m.get_srcSystem() == VID, timeout=60.0)
+        # UDP: the flight software answers the last sender, so it must hear us first
+        assert ugcs.command(mav.MAV_CMD_REQUEST_MESSAGE, mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION).result == mav.MAV_RESULT_ACCEPTED
+        # in the air: arm, take off (NaN altitude = MIS_TAKEOFF_ALT), climb for 2 s
+        v.fly(ARM_STEP * v.stand.period_us * 1e-6)
+        assert zgcs.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == mav.MAV_RESULT_ACCEPTED
+        assert zgcs.command(mav.MAV_CMD_NAV_TAKEOFF, *[math.nan] * 7).result == mav.MAV_RESULT_ACCEPTED
+        v.fly(2.0)
+        assert v.last.mode & mav.MAV_MODE_FLAG_SAFETY_ARMED and max(v.last.controls[:6]) > 0.1
+        return v
+    except BaseException:
+        group.stop_all()
+        for link in links:
+            link.close()
+        raise
 
 
 def stop_vehicle(v: Vehicle) -> tuple[int | None, str]:
@@ -438,8 +451,9 @@ class Monitor:
             time.sleep(0.01)
 
 
-def test_fuzz_keeps_heartbeat_answers_and_counts_the_garbage(tmp_path):
+def test_fuzz_keeps_heartbeat_answers_and_counts_the_garbage(tmp_path, request):
     v = start_vehicle(tmp_path)
+    request.addfinalizer(v.group.stop_all)                   # also when an assertion fails
     rng = random.Random(SEED + 1)
     print(f"fuzz seed {SEED + 1}")
     mon = Monitor(v, list(v.last.controls))

@@ -12,7 +12,7 @@ import pytest
 from groundstation import modes
 from groundstation.command_client import CommandClient
 from groundstation.connection import Connection
-from groundstation.errors import NoAnswer
+from groundstation.errors import NoAnswer, VehicleNotFound
 from groundstation.mission_client import MissionClient, plan_equal
 from groundstation.param_client import ParamClient
 from protocol import mavlink_vamex as mv
@@ -125,20 +125,32 @@ def test_without_the_key_telemetry_and_reads_flow_but_commands_and_writes_are_re
     assert r.returncode == 4 and "the vehicle signs its link" in r.stderr, r.output
 
 
-def test_with_another_key_commands_are_refused(vehicle):
+def test_with_another_key_nothing_is_taken_either_way(vehicle):
+    """A ground station with the wrong key: the vehicle refuses its frames, and it refuses the
+    vehicle's (a wrong signature is never passed on, so forged acks and telemetry are not
+    taken either). A keyless watcher reads the vehicle's counts meanwhile."""
     procs, bus, _, wrong = vehicle
-    with session(bus, wrong) as conn:
-        assert conn.wait_type("SYS_STATUS", 3.0) is not None        # telemetry is still taken
-        st = conn.link.stats
-        assert st.rx_bad_signature > 0 and st.rx_signed == 0
-        before = errors_comm(conn)
-        with pytest.raises(NoAnswer):
-            CommandClient(conn, **QUICK).arm()
-        with pytest.raises(NoAnswer):
-            ParamClient(conn, **QUICK).set("MPC_KV_X", 9.0)        # its PARAM_REQUEST_READ is a read: answered
-        assert errors_comm(conn) - before >= 4
-        assert not armed(conn)
-        assert "another key" in conn.signing_hint()
+    with session(bus) as watcher:
+        kv = ParamClient(watcher, **QUICK).get("MPC_KV_X").value
+        before = errors_comm(watcher)
+        conn = Connection(bus.gcs, 1, timeout_s=3, statustext_out=None, key=load_key(wrong))
+        try:
+            with pytest.raises(VehicleNotFound, match="another key"):
+                conn.wait_vehicle()
+            st = conn.link.stats
+            assert st.rx_bad_signature > 0 and st.rx_signed == 0 and st.rx_refused == st.rx_bad_signature
+            writes = [mv.MAVLink_command_long_message(1, 1, mv.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0),
+                      mv.MAVLink_param_set_message(1, 1, b"MPC_KV_X", kv * 2, mv.MAV_PARAM_TYPE_REAL32),
+                      mv.MAVLink_mission_clear_all_message(1, 1, 0),
+                      mv.MAVLink_param_request_read_message(1, 1, b"MPC_KV_X", -1)]   # a read, wrongly signed
+            conn.link.send_messages(writes)
+            assert conn.wait_for(lambda m: m.get_type() in ("COMMAND_ACK", "PARAM_VALUE", "MISSION_ACK"), 1.5) is None
+        finally:
+            conn.close()
+        watcher.pump(1.0)
+        assert errors_comm(watcher) - before >= len(writes)
+        assert not armed(watcher)
+        assert ParamClient(watcher, **QUICK).get("MPC_KV_X").value == kv
     r = gcs(bus, wrong, "disarm")
     assert r.returncode == 4 and "signed with another key" in r.stderr, r.output
 
@@ -191,6 +203,6 @@ def test_the_counts_at_exit(vehicle):
     signed, refused, unsigned, bad, replayed = map(int, m.groups())
     print(f"\nvamex-fsw signing counts: signed {signed}, refused {refused} (unsigned {unsigned}, "
           f"bad signature {bad}, replayed {replayed})")
-    assert replayed >= 3 + 2                                       # this test's and the previous one's
+    assert replayed >= 3                                           # this test's (and earlier tests')
     assert bad >= 4 and unsigned >= 9 and signed > 20
     assert refused <= unsigned + bad + replayed                    # reads without a valid signature are taken

@@ -201,3 +201,38 @@ def test_chunked_statustext_is_joined():
         peer.close()
     assert conn.statustexts == [(4, text), (6, "short one")]
     assert out.getvalue().splitlines() == [f"vehicle 1: [WARNING] {text}", "vehicle 1: [INFO] short one"]
+
+
+def test_a_ground_station_with_a_key_takes_no_forged_or_unsigned_frames_once_the_vehicle_signs():
+    """Unit test of Connection(key=...) over a loopback link: unsigned frames are taken from a
+    vehicle that does not sign; once the vehicle has signed one frame correctly, unsigned ones
+    (and wrongly signed ones, always) are dropped, so nobody can forge an ack."""
+    from protocol.signing import Signer
+
+    key, other = bytes(range(32)), bytes(range(1, 33))
+    name = f"signed-{uuid.uuid4().hex}"
+    vehicle = open_link(f"loopback:{name}", source_system=1, source_component=1)
+    conn = Connection(f"loopback:{name}", 1, timeout_s=2, statustext_out=None, key=key)
+    forger = mv.MAVLink(None, 1, 1)
+    hb = mv.MAVLink_heartbeat_message(mv.MAV_TYPE_HEXAROTOR, mv.MAV_AUTOPILOT_PX4, 0, 0, 0, 3)
+
+    def ack():
+        return mv.MAVLink_command_ack_message(400, mv.MAV_RESULT_ACCEPTED, 0, 0, 255, 190)
+
+    try:
+        vehicle.send_messages([hb, ack()])                       # a vehicle without a key
+        assert [m.get_type() for m in conn.poll(0.3)] == ["HEARTBEAT", "COMMAND_ACK"]
+        vehicle.enable_signing(Signer(key))
+        vehicle.send_messages([hb])
+        assert [m.get_signed() for m in conn.poll(0.3)] == [True]
+        vehicle.send(ack().pack(forger))                         # unsigned forgery
+        wrong = open_link(f"loopback:{uuid.uuid4().hex}")        # (only its packer is used)
+        wrong.enable_signing(Signer(other))
+        vehicle.send(wrong.pack([ack()]))                        # signed with another key
+        wrong.close()
+        assert conn.poll(0.3) == []
+        st = conn.link.stats
+        assert st.rx_refused == 2 and st.rx_unsigned >= 1 and st.rx_bad_signature == 1
+    finally:
+        conn.close()
+        vehicle.close()

@@ -441,3 +441,17 @@ def test_loopback_has_exactly_two_ends_and_drops_while_the_other_is_closed():
 def test_bad_urls_raise_link_error(url):
     with pytest.raises(LinkError):
         open_link(url)
+
+
+def test_a_message_that_cannot_be_packed_costs_only_itself():
+    name = f"test-{uuid.uuid4().hex}"
+    a, b = open_link(f"loopback:{name}"), open_link(f"loopback:{name}")
+    try:
+        bad = mv.MAVLink_message_interval_message(70000, 1000)    # message_id is a uint16
+        a.send_messages([heartbeat(), bad, heartbeat()])
+        got = b.recv(0.5)
+        assert [m.get_type() for m in got] == ["HEARTBEAT", "HEARTBEAT"]
+        assert [m.get_seq() for m in got] == [0, 1] and a.stats.tx_unpackable == 1
+    finally:
+        a.close()
+        b.close()

@@ -154,7 +154,7 @@ def test_link_round_trip_marks_messages_signed_and_counts():
         assert hb.get_signed() and hb.get_link_id() == 0
 
 
-def test_unsigned_wrong_key_and_replayed_frames_are_refused_unless_accepted_unsigned():
+def test_unsigned_frames_are_refused_unless_accepted_unsigned_wrong_key_and_replayed_ones_always():
     reads = {mv.MAVLINK_MSG_ID_HEARTBEAT}
     with pair() as (a, b):
         b.enable_signing(S.Signer(KEY), accept_unsigned=reads.__contains__)
@@ -162,9 +162,8 @@ def test_unsigned_wrong_key_and_replayed_frames_are_refused_unless_accepted_unsi
         (hb,) = b.recv(1.0)
         assert hb.get_type() == "HEARTBEAT" and not hb.get_signed()
         a.enable_signing(S.Signer(OTHER_KEY))
-        a.send_messages([heartbeat(), arm()])                            # wrong key
-        (hb,) = b.recv(1.0)
-        assert hb.get_type() == "HEARTBEAT" and not hb.get_signed()
+        a.send_messages([heartbeat(), arm()])                            # wrong key: not even the heartbeat
+        assert b.recv(0.2) == []
         a.enable_signing(S.Signer(KEY))
         captured = a.send_messages([arm()])
         (cmd,) = b.recv(1.0)
@@ -173,7 +172,7 @@ def test_unsigned_wrong_key_and_replayed_frames_are_refused_unless_accepted_unsi
         assert b.recv(0.2) == []
         st = b.stats
         assert (st.rx_unsigned, st.rx_bad_signature, st.rx_replayed, st.rx_signed) == (2, 2, 1, 1)
-        assert st.rx_refused == 3 and st.rx_frames == 3 and st.rx_bad_crc == 0
+        assert st.rx_refused == 4 and st.rx_frames == 2 and st.rx_bad_crc == 0
 
 
 def test_a_frame_captured_on_one_link_is_refused_on_another_with_the_same_signer():

@@ -62,39 +62,55 @@ def test_lowlatency_links_exchange_frames_both_ways(fsw_lowlatency):
         sim.close()
 
 
-def test_bursts_on_a_saturated_cpu_lose_nothing():
-    # zenoh's default congestion control (DROP) lost 2-3 % of such bursts here with the CPU busy;
-    # the links publish with BLOCK, so every frame arrives
+def test_lockstep_bursts_on_a_saturated_cpu_lose_nothing():
+    # zenoh's default congestion control (DROP) lost 2-3 % of such bursts on this 2-core machine
+    # with the CPU busy (and this test failed with congestion=drop on the sim end); the lockstep
+    # roles publish with BLOCK, so every frame arrives
+    import os
     import subprocess
     import sys
 
-    hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(3)]
     port = free_port()
     prefix = f"vamex/cc{uuid.uuid4().hex[:8]}"
+    hogs = []
     a = open_link(f"zenoh/{prefix}?role=sim&scouting=off&listen=tcp/127.0.0.1:{port}")
-    b = open_link(f"zenoh/{prefix}?role=fsw&scouting=off&connect=tcp/127.0.0.1:{port}")
     try:
-        assert a.wait_ready(3.0) and b.wait_ready(3.0)
-        got = 0
-        for _ in range(200):
-            for _ in range(10):
-                a.send_messages([heartbeat(), heartbeat()])
-            want = got + 20
-            while got < want:
-                msgs = recv_one(b, 5.0)
-                assert msgs, f"{want - got} frames of a burst never arrived"
-                got += len(msgs)
-        assert got == b.stats.rx_frames == a.stats.tx_frames == 4000
+        b = open_link(f"zenoh/{prefix}?role=fsw&scouting=off&connect=tcp/127.0.0.1:{port}")
+        try:
+            assert a.congestion == b.congestion == "block"
+            assert a.wait_ready(3.0) and b.wait_ready(3.0)
+            hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"])
+                    for _ in range(os.cpu_count() or 2)]
+            got = 0
+            for _ in range(200):
+                for _ in range(10):
+                    a.send_messages([heartbeat(), heartbeat()])
+                want = got + 20
+                while got < want:
+                    msgs = recv_one(b, 5.0)
+                    assert msgs, f"{want - got} frames of a burst never arrived"
+                    got += len(msgs)
+            assert got == b.stats.rx_frames == a.stats.tx_frames == 4000
+        finally:
+            b.close()
     finally:
         for h in hogs:
             h.kill()
             h.wait()
-        b.close()
         a.close()
 
 
-def test_congestion_control_is_chosen_by_url():
+def test_congestion_control_defaults_by_role_and_is_chosen_by_url():
+    prefix = f"vamex/cc{uuid.uuid4().hex[:8]}"
+    expected = {"sim": "block", "fsw": "block", "gcs": "drop", "fsw-gcs": "drop"}
+    for role, congestion in expected.items():
+        link = open_link(f"zenoh/{prefix}?role={role}&scouting=off")
+        try:
+            assert link.congestion == congestion, role
+        finally:
+            link.close()
+    link = open_link(f"zenoh/{prefix}?role=sim&scouting=off&congestion=drop")
+    assert link.congestion == "drop"
+    link.close()
     with pytest.raises(LinkError, match="congestion"):
         open_link("zenoh/vamex/1?role=sim&scouting=off&congestion=maybe")
-    link = open_link(f"zenoh/vamex/cc{uuid.uuid4().hex[:8]}?role=sim&scouting=off&congestion=drop")
-    link.close()
