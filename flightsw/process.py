@@ -34,8 +34,8 @@ from . import controller as C
 from .autopilot import Autopilot
 from .autopilot_config import DEFAULT_AUTOPILOT, AutopilotConfigError, load_autopilot_config
 from .commands import CommandHandler
-from .failsafe import GcsWatch
 from .controller_params import DEFAULT_CONTROLLER, ControllerParamsError, load_controller_params
+from .failsafe import GcsWatch
 from .mission_protocol import MissionProtocol
 from .param_protocol import BROADCAST, ParamProtocol
 from .telemetry import HEARTBEAT_INTERVAL_S, SIM, WALL, Streams, Telemetry, statustext
