@@ -19,7 +19,6 @@ from __future__ import annotations
 import math
 import random
 import re
-import socket
 import struct
 import time
 from dataclasses import dataclass, field
@@ -36,6 +35,7 @@ from protocol.links import open_link
 from sitl.processes import Bus, ProcessGroup, console, wait_for
 from tests.fsw_standin import PlantStandIn
 from tests.test_fsw_process import VID, Gcs
+from sitl.processes import free_udp_port
 
 SEED = 20261214
 FUZZ_S = 3.0                 # per class
@@ -213,12 +213,6 @@ def state_is_valid(h: list, r: list) -> bool:
 
 
 # --- the vehicle under test ------------------------------------------------------------------
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @dataclass
 class Vehicle:
     group: ProcessGroup

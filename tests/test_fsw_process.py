@@ -27,6 +27,7 @@ from protocol.link_zenoh import session_config
 from protocol.links import open_link
 from protocol.missions import MissionItem, load_mission
 from tests.fsw_standin import PlantStandIn
+from sitl.processes import free_port
 
 ROOT = Path(__file__).resolve().parent.parent
 FSW = [str(ROOT / ".venv" / "bin" / "vamex-fsw")] if (ROOT / ".venv" / "bin" / "vamex-fsw").exists() \
@@ -37,12 +38,6 @@ SHORT_HOP = ROOT / "missions" / "short_hop.plan"
 MISSION = load_mission(SHORT_HOP)
 GCS_ID = (255, 190)
 VID = 3
-
-
-def free_port(kind=socket.SOCK_STREAM) -> int:
-    with socket.socket(socket.AF_INET, kind) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def start(cmd, name):

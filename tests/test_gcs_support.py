@@ -15,24 +15,14 @@ import time
 import uuid
 from dataclasses import dataclass
 from pathlib import Path
+from sitl.processes import free_port as free_tcp_port
+from sitl.processes import free_udp_port
 
 ROOT = Path(__file__).resolve().parent.parent
 PY = sys.executable
 BIN = Path(sys.executable).parent
 GCS = [str(BIN / "vamex-gcs")]  # the console script (groundstation.cli:main), as an operator runs it
 ENV = {**os.environ, "PYTHONPATH": str(ROOT), "PYTHONUNBUFFERED": "1"}
-
-
-def free_tcp_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 @dataclass

@@ -1,7 +1,6 @@
 """Links over real sockets and real zenoh sessions (scouting off, endpoints pinned on 127.0.0.1)."""
 
 import contextlib
-import socket
 import subprocess
 import sys
 import time
@@ -13,16 +12,11 @@ import pytest
 
 from protocol import mavlink_vamex as mv
 from protocol.links import LinkError, open_link
+from sitl.processes import free_port as free_tcp_port
 
 ROOT = Path(__file__).resolve().parent.parent
 PEER_TIMEOUT_S = 0.3
 _packer = mv.MAVLink(None, srcSystem=9, srcComponent=1)
-
-
-def free_tcp_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def heartbeat():

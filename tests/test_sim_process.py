@@ -11,7 +11,6 @@ from __future__ import annotations
 import json
 import math
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -32,6 +31,7 @@ from simulator.lockstep import (N_AUX, N_OUT, SHUTDOWN, SIM_COMPONENT, Lockstep,
 from simulator.params import load_vehicle
 from simulator.process import default_url, warm_up
 from simulator.wind import Wind, WindConfig
+from sitl.processes import free_port as free_tcp_port
 
 ROOT = Path(__file__).resolve().parent.parent
 VP = load_vehicle()
@@ -45,12 +45,6 @@ warm_up(Lockstep(VP))  # compile/load the compiled step once here; the children 
 
 
 # --- helpers -----------------------------------------------------------------------------------
-def free_tcp_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def heartbeat():
     return mv.MAVLink_heartbeat_message(mv.MAV_TYPE_HEXAROTOR, mv.MAV_AUTOPILOT_GENERIC, 0, 0, mv.MAV_STATE_ACTIVE, 3)
 
