@@ -48,11 +48,13 @@ def peak_rss_mb(pid: int) -> float:
     return float("nan")
 
 
-def in_process_cost(sensors: bool, n: int = 5000) -> dict:
+def in_process_cost(sensors: bool, n: int = 5000, compiled: bool = True) -> dict:
     """Per exchange [us], warm, no link: total, compiled step (plant + sensor sampling), state
-    codec, sensor codec (frame_to_messages)."""
+    codec, sensor codec (frame_to_messages); the datagram made as vamex-sim makes it (compiled:
+    Lockstep.state_datagram; else the codec's messages packed by hot_codec.pack_message)."""
     from protocol import codec
     from protocol import mavlink_vamex as mv
+    from protocol.hot_codec import pack_message
     from simulator import plant
     from simulator.lockstep import Lockstep
     from simulator.params import load_vehicle
@@ -64,12 +66,13 @@ def in_process_cost(sensors: bool, n: int = 5000) -> dict:
     fsw = mv.MAVLink(None, srcSystem=1, srcComponent=1)
     best = None
     for _ in range(3):                        # the best of three: the machine is shared
-        ls = Lockstep(vp, p=p, sensors=SensorSuite(p) if sensors else None, log=False)
+        ls = Lockstep(vp, p=p, sensors=SensorSuite(p) if sensors else None, log=False, compiled_codec=compiled)
         answers = [fsw.decode(bytearray(codec.encode_actuator_controls(
             k * 4000, [0.6 * w * w] * 6, armed=True, lockstep=True, omega_max=w).pack(fsw))) for k in range(n)]
         t0 = time.perf_counter()
         for k in range(n):
-            ls.state_messages()
+            if ls.state_datagram(k % 256, 1, 25) is None:
+                b"".join(pack_message(m, k % 256, 1, 25) or m.pack(fsw) for m in ls.state_messages())
             ls.handle(answers[k])
             ls.step()
         wall = time.perf_counter() - t0
@@ -82,20 +85,22 @@ def in_process_cost(sensors: bool, n: int = 5000) -> dict:
     return best
 
 
-def lockstep_run(rate: float, out: Path, transport: str = "zenoh", sensors: str = "on") -> dict:
-    """transport: "zenoh" (default transport), "zenoh-ll" (zenoh's low-latency transport) or "udp"."""
+def lockstep_run(rate: float, out: Path, transport: str = "zenoh", sensors: str = "on",
+                 sim_codec: str = "compiled") -> dict:
+    """transport: "zenoh" (default transport), "zenoh-ll" (zenoh's low-latency transport) or "udp";
+    sim_codec: vamex-sim --codec."""
     bus = Bus.new(1, lowlatency=transport == "zenoh-ll")
     if transport.startswith("zenoh"):
         sim_url, fsw_url = bus.sim, bus.fsw_sim
     else:
         port = free_port()
         sim_url, fsw_url = f"udpin:127.0.0.1:{port}", f"udpout:127.0.0.1:{port}"
-    tag = f"{transport}_{int(rate)}_{sensors}"
+    tag = f"{transport}_{int(rate)}_{sensors}_{sim_codec}"
     summary = out / f"sim_{tag}.json"
     with ProcessGroup(out / f"logs_{tag}") as procs:
         sim = procs.start("sim", console("vamex-sim") + [
             "--connect", sim_url, "--rate", str(rate), "--speed", "0", "--end-time", str(FLIGHT_S),
-            "--summary-json", str(summary), "--progress", "0", "--sensors", sensors])
+            "--summary-json", str(summary), "--progress", "0", "--sensors", sensors, "--codec", sim_codec])
         fsw = procs.start("fsw", console("vamex-fsw") + ["--navigation", "truth",
             "--sim", fsw_url, "--gcs", "none", "--rate", str(rate),
             "--mission", str(ROOT / "missions" / "digital8.plan"), "--autostart", "--quiet", "--stats"])
@@ -213,17 +218,43 @@ def figures_page(runs: dict, raw: dict, targets: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def codec_ab(pairs: int) -> None:
+    """UDP, 250 Hz: vamex-sim --codec python against compiled, alternated pair by pair (medians)."""
+    walls = {"python": [], "compiled": []}
+    work = {"python": [], "compiled": []}
+    with tempfile.TemporaryDirectory() as tmp:
+        for i in range(pairs):
+            for c in ("python", "compiled"):
+                s = lockstep_run(250.0, Path(tmp) / f"{i}", "udp", "on", c)
+                walls[c].append(s["lockstep_wall_s"])
+                work[c].append(s["work_us_per_exchange"])
+                print(f"  pair {i + 1}, --codec {c:8s}: {s['lockstep_wall_s']:.1f} s wall, simulator work "
+                      f"{s['work_us_per_exchange']:.0f} us/exchange, flight software {s['fsw_work_us_per_exchange']:.0f} us")
+    med = {c: sorted(v)[len(v) // 2] for c, v in walls.items()}
+    wmed = {c: sorted(v)[len(v) // 2] for c, v in work.items()}
+    print(f"codec A/B (UDP 250 Hz, {pairs} pairs, medians): python {med['python']:.1f} s, compiled "
+          f"{med['compiled']:.1f} s, ratio {med['python'] / med['compiled']:.2f}; simulator work {wmed['python']:.0f} "
+          f"-> {wmed['compiled']:.0f} us/exchange")
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sensors", choices=("on", "off", "both"), default="on")
     ap.add_argument("--quick", action="store_true", help="only UDP at 250 Hz, no raw round trips")
     ap.add_argument("--doc", type=Path, default=None, help="write the figures as a markdown page")
+    ap.add_argument("--codec-ab", type=int, default=0, metavar="PAIRS",
+                    help="only UDP at 250 Hz: PAIRS runs of vamex-sim --codec python and compiled, alternated")
     args = ap.parse_args()
     for on in (False, True):
-        c = in_process_cost(on)
-        print(f"in-process, sensors {'on ' if on else 'off'}: {c['total']:.1f} us/exchange (compiled step "
-              f"{c['compiled_step']:.1f}, state codec {c['state_codec']:.1f}, sensor codec {c['sensor_codec']:.1f}; "
-              f"{c['sensor_messages_per_exchange']:.2f} sensor messages/exchange)")
+        for compiled in (False, True):
+            c = in_process_cost(on, compiled=compiled)
+            print(f"in-process, sensors {'on ' if on else 'off'}, {'compiled' if compiled else 'codec   '} datagram: "
+                  f"{c['total']:.1f} us/exchange (compiled step {c['compiled_step']:.1f}, state codec "
+                  f"{c['state_codec']:.1f}, sensor codec {c['sensor_codec']:.1f}; "
+                  f"{c['sensor_messages_per_exchange']:.2f} sensor messages/exchange)")
+    if args.codec_ab:
+        codec_ab(args.codec_ab)
+        return
     modes = ("off", "on") if args.sensors == "both" else (args.sensors,)
     combos = [("udp", 250.0)] if args.quick else \
         [("udp", 250.0), ("udp", 1000.0), ("zenoh", 250.0), ("zenoh-ll", 250.0), ("zenoh", 1000.0)]

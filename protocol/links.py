@@ -135,6 +135,11 @@ class Link(ABC):
         self.stats.tx_dropped += 1
         return False
 
+    @property
+    def signed(self) -> bool:
+        """Whether pack() signs (enable_signing was called): raw frames would go out unsigned."""
+        return self._signer is not None
+
     def enable_signing(self, signer: Signer, link_id: int = 0,
                        accept_unsigned: Callable[[int], bool] = accept_nothing) -> None:
         """MAVLink 2 signing from now on (protocol/signing.py): what pack() frames is signed with

@@ -30,6 +30,7 @@ from numba import njit
 
 from protocol import codec
 from protocol import mavlink_vamex as mv
+from protocol.hot_encode import StepEncoder
 from protocol.sensor_messages import WireSettings, step_messages
 from protocol.geodesy import GeodeticOrigin
 from protocol.rotation import body_from_ned, dcm_normalised, rope_angles_body
@@ -178,7 +179,7 @@ class Lockstep:
     def __init__(self, vp: VehicleParams, *, vehicle_id: int = 1, period_us: int = 4000,
                  wind: WindConfig | None = None, end_time_us: int | None = None,
                  log: bool = True, p: np.ndarray | None = None, sink=None,
-                 sensors: SensorSuite | None = None) -> None:
+                 sensors: SensorSuite | None = None, compiled_codec: bool = True) -> None:
         if period_us % PHYSICS_DT_US or not MIN_PERIOD_US <= period_us <= MAX_PERIOD_US:
             raise ValueError(f"period {period_us} us is not a multiple of {PHYSICS_DT_US} us in "
                              f"{MIN_PERIOD_US}..{MAX_PERIOD_US}")
@@ -235,6 +236,12 @@ class Lockstep:
             sensors_close_step(self.x, self.p, self.t_us, sensors.state, self.frame)
         else:
             self.frame = None
+        # the datagram of each step in one compiled call (protocol/hot_encode.py, issue 12); the
+        # codec's objects (state_messages) for the first exchange, re-sends it declines and tests
+        assert (S.R, S.V, S.Q, S.W) == (0, 3, 6, 10) and (O_ACC, O_D) == (0, 3)   # hot_encode's layout
+        self.compiled_codec = bool(compiled_codec)
+        self._encoder = StepEncoder(self.origin, self._wire if sensors is not None else None)
+        self._counted = False    # the sensor messages of this step counted (once, not per re-send)
 
         # truth log: the compiled step writes the rows (x, u_c, winds) of each exchange into a
         # fixed block, handed to the sink when full (simulator/truth_log.py): memory stays bounded
@@ -245,7 +252,8 @@ class Lockstep:
         self._rows = 0      # rows logged in all
         self._k = 0         # rows in the block
         self._alloc_rows(BLOCK_ROWS if log else 1)
-        self._msgs = self._encode()
+        self._msgs = None
+        self._msgs = self.state_messages()
 
     # --- truth log -----------------------------------------------------------------------
     def truth_row_shapes(self) -> dict:
@@ -307,7 +315,9 @@ class Lockstep:
         if self.sensors is not None:
             sensed, n = step_messages(self.frame, self._wire)    # ... then their SENSOR_STEP
             self.time_sensor_codec_s += time.perf_counter() - t1
-            self.sensor_messages += n
+            if not self._counted:
+                self.sensor_messages += n
+                self._counted = True
             msgs = sensed + msgs
         if self.t_us == self.t0_us:
             return [self.scale_message()] + msgs
@@ -317,8 +327,29 @@ class Lockstep:
         """The send of t_k (the same objects on every re-send): the sensor messages of step k and
         their SENSOR_STEP if there is a sensor suite, then HIL_STATE_QUATERNION and ROPE_STATE, which close the step;
         at the first exchange t_0 all preceded by HIL_ACTUATOR_SCALE (scale_message), so that the
-        flight software knows the command scaling before its first state."""
+        flight software knows the command scaling before its first state. Built through the codec
+        when first asked for in a step (it raises CodecError for numbers it refuses)."""
+        if self._msgs is None:
+            self._msgs = self._encode()
         return self._msgs
+
+    def state_datagram(self, seq: int, sysid: int, compid: int) -> tuple[bytes, int] | None:
+        """The frames of state_messages() framed with these sequence numbers (seq, seq + 1, ...)
+        and ids, made by the compiled encoder: (bytes, frames). None where the codec must
+        decide: the first exchange (it carries HIL_ACTUATOR_SCALE), compiled_codec off, or a
+        number the compiled encoder leaves to the codec; then send state_messages()."""
+        if not self.compiled_codec or self.t_us == self.t0_us:
+            return None
+        t0 = time.perf_counter()
+        got = self._encoder.encode(self.t_us, self.x, self._out, self.frame, seq, sysid, compid)
+        self.time_codec_s += time.perf_counter() - t0
+        if got is None:
+            return None
+        data, frames, n = got
+        if not self._counted:
+            self.sensor_messages += n
+            self._counted = True
+        return data, frames
 
     def scale_message(self):
         """HIL_ACTUATOR_SCALE: the omega_max (vehicle file's propulsion.rpm_max) that controls
@@ -421,4 +452,5 @@ class Lockstep:
         self.has_command = False
         self.t_us += self.period_us
         self.counters.exchanges += 1
-        self._msgs = self._encode()
+        self._counted = False
+        self._msgs = None if self.compiled_codec else self._encode()

@@ -112,6 +112,9 @@ def build_parser() -> argparse.ArgumentParser:
                          "and on a fatal stop")
     ap.add_argument("--summary-json", metavar="FILE", default=None,
                     help="also write the summary as JSON")
+    ap.add_argument("--codec", choices=("compiled", "python"), default="compiled",
+                    help="how each step's messages are made: one compiled call per datagram (protocol/hot_encode.py) "
+                         "or the codec's message objects, the same bytes (default compiled)")
     ap.add_argument("--progress", type=float, default=5.0, metavar="SECONDS",
                     help="progress line on stderr every SECONDS of wall time; 0 = off (default 5)")
     return ap
@@ -152,6 +155,8 @@ def warm_up(ls: Lockstep) -> None:
         advance_sensed_into(ls.x.copy(), ls.u_held, ls._winds, ls.p, 1e-3, np.empty((6, S.N_STATE)),
                             np.empty_like(ls._out), np.empty_like(ls._aux), *rows, 0, 1000, spare.state,
                             spare.frame)
+    # and the step encoder (a scratch encode: it writes only its own buffer)
+    ls._encoder.encode(ls.period_us, ls.x, ls._out, ls.frame, 0, ls.vehicle_id, 1)
 
 
 class Shell:
@@ -190,6 +195,23 @@ class Shell:
         t0 = _perf()
         self.link.send_messages(msgs)
         self.time_send_s += _perf() - t0
+
+    def _send_state(self) -> None:
+        """The state of t_k: one compiled datagram with the link's next sequence numbers, or the
+        codec's messages where the compiled encoder leaves them to it (Lockstep.state_datagram)."""
+        t0 = _perf()
+        codec0 = self.ls.time_codec_s + self.ls.time_sensor_codec_s
+        link = self.link
+        mav = link.mav
+        got = None if link.signed else self.ls.state_datagram(mav.seq, mav.srcSystem, mav.srcComponent)
+        if got is None:
+            link.send_messages(self.ls.state_messages())
+        else:
+            data, frames = got
+            link.send(data, frames)
+            mav.seq = (mav.seq + frames) % 256
+        # the encoding is the codec's share of the time split, not the link's
+        self.time_send_s += _perf() - t0 - (self.ls.time_codec_s + self.ls.time_sensor_codec_s - codec0)
 
     def _heartbeat_due(self, now: float, status: int) -> None:
         if now >= self.next_heartbeat:
@@ -261,7 +283,7 @@ class Shell:
 
     def run_lockstep(self) -> int:
         ls, link, args = self.ls, self.link, self.args
-        recv, dispatch, send = link.recv, self._dispatch, self._send
+        recv, dispatch, send_state = link.recv, self._dispatch, self._send_state
         resend_s, peer_timeout_s = args.resend, args.peer_timeout
         pace = args.speed > 0.0
         wait_add = self.answer_waits.add
@@ -284,8 +306,7 @@ class Shell:
                     self._pace()
                     if self._stopping():
                         return EXIT_OK
-                msgs = ls.state_messages()
-                send(msgs)
+                send_state()
                 first = last = now = _perf()
                 while not ls.has_command:
                     t0 = _perf()
@@ -306,7 +327,7 @@ class Shell:
                             f"--peer-timeout {peer_timeout_s:g} s; stopping the simulation")
                         return EXIT_PEER_LOST
                     if now - last >= resend_s:
-                        send(msgs)
+                        send_state()
                         ls.counters.resends += 1
                         last = now
                 wait_add(now - first)             # state out -> its command in (transport + fsw)
@@ -454,7 +475,8 @@ def main(argv=None) -> int:
     sink = SpoolSink(args.truth_log) if args.truth_log is not None else None
     try:
         ls = Lockstep(vp, vehicle_id=n, period_us=period_us, wind=wind, end_time_us=end_us,
-                      log=sink is not None, sink=sink, p=p, sensors=sensors)
+                      log=sink is not None, sink=sink, p=p, sensors=sensors,
+                      compiled_codec=args.codec == "compiled")
     except ValueError as exc:         # a sensor setting the exchange period cannot run with
         _prog_error(str(exc))
         return EXIT_USAGE
