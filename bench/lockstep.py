@@ -86,24 +86,25 @@ def in_process_cost(sensors: bool, n: int = 5000, compiled: bool = True) -> dict
 
 
 def lockstep_run(rate: float, out: Path, transport: str = "zenoh", sensors: str = "on",
-                 sim_codec: str = "compiled") -> dict:
+                 codec: str = "compiled") -> dict:
     """transport: "zenoh" (default transport), "zenoh-ll" (zenoh's low-latency transport) or "udp";
-    sim_codec: vamex-sim --codec."""
+    codec: --codec of both programs (compiled step datagrams, or the codec's messages)."""
     bus = Bus.new(1, lowlatency=transport == "zenoh-ll")
     if transport.startswith("zenoh"):
         sim_url, fsw_url = bus.sim, bus.fsw_sim
     else:
         port = free_port()
         sim_url, fsw_url = f"udpin:127.0.0.1:{port}", f"udpout:127.0.0.1:{port}"
-    tag = f"{transport}_{int(rate)}_{sensors}_{sim_codec}"
+    tag = f"{transport}_{int(rate)}_{sensors}_{codec}"
     summary = out / f"sim_{tag}.json"
     with ProcessGroup(out / f"logs_{tag}") as procs:
         sim = procs.start("sim", console("vamex-sim") + [
             "--connect", sim_url, "--rate", str(rate), "--speed", "0", "--end-time", str(FLIGHT_S),
-            "--summary-json", str(summary), "--progress", "0", "--sensors", sensors, "--codec", sim_codec])
+            "--summary-json", str(summary), "--progress", "0", "--sensors", sensors, "--codec", codec])
         fsw = procs.start("fsw", console("vamex-fsw") + ["--navigation", "truth",
             "--sim", fsw_url, "--gcs", "none", "--rate", str(rate),
-            "--mission", str(ROOT / "missions" / "digital8.plan"), "--autostart", "--quiet", "--stats"])
+            "--mission", str(ROOT / "missions" / "digital8.plan"), "--autostart", "--quiet", "--stats",
+            "--codec", codec])
         rss = {"sim": 0.0, "fsw": 0.0}
         deadline = time.monotonic() + 900
         while sim.poll() is None and time.monotonic() < deadline:
@@ -219,22 +220,27 @@ def figures_page(runs: dict, raw: dict, targets: dict) -> str:
 
 
 def codec_ab(pairs: int) -> None:
-    """UDP, 250 Hz: vamex-sim --codec python against compiled, alternated pair by pair (medians)."""
+    """UDP, 250 Hz: vamex-sim and vamex-fsw --codec python against compiled, alternated pair by
+    pair (medians)."""
     walls = {"python": [], "compiled": []}
     work = {"python": [], "compiled": []}
+    fwork = {"python": [], "compiled": []}
     with tempfile.TemporaryDirectory() as tmp:
         for i in range(pairs):
             for c in ("python", "compiled"):
                 s = lockstep_run(250.0, Path(tmp) / f"{i}", "udp", "on", c)
                 walls[c].append(s["lockstep_wall_s"])
                 work[c].append(s["work_us_per_exchange"])
+                fwork[c].append(s["fsw_work_us_per_exchange"])
                 print(f"  pair {i + 1}, --codec {c:8s}: {s['lockstep_wall_s']:.1f} s wall, simulator work "
                       f"{s['work_us_per_exchange']:.0f} us/exchange, flight software {s['fsw_work_us_per_exchange']:.0f} us")
     med = {c: sorted(v)[len(v) // 2] for c, v in walls.items()}
     wmed = {c: sorted(v)[len(v) // 2] for c, v in work.items()}
+    fmed = {c: sorted(v)[len(v) // 2] for c, v in fwork.items()}
     print(f"codec A/B (UDP 250 Hz, {pairs} pairs, medians): python {med['python']:.1f} s, compiled "
-          f"{med['compiled']:.1f} s, ratio {med['python'] / med['compiled']:.2f}; simulator work {wmed['python']:.0f} "
-          f"-> {wmed['compiled']:.0f} us/exchange")
+          f"{med['compiled']:.1f} s, ratio {med['python'] / med['compiled']:.2f}; work per exchange: simulator "
+          f"{wmed['python']:.0f} -> {wmed['compiled']:.0f} us, flight software {fmed['python']:.0f} -> "
+          f"{fmed['compiled']:.0f} us")
 
 
 def main():
@@ -243,7 +249,7 @@ def main():
     ap.add_argument("--quick", action="store_true", help="only UDP at 250 Hz, no raw round trips")
     ap.add_argument("--doc", type=Path, default=None, help="write the figures as a markdown page")
     ap.add_argument("--codec-ab", type=int, default=0, metavar="PAIRS",
-                    help="only UDP at 250 Hz: PAIRS runs of vamex-sim --codec python and compiled, alternated")
+                    help="only UDP at 250 Hz: PAIRS runs of --codec python and compiled (both programs), alternated")
     args = ap.parse_args()
     for on in (False, True):
         for compiled in (False, True):

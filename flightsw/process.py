@@ -35,6 +35,7 @@ import numpy as np
 
 from protocol import mavlink_vamex as mav
 from protocol.fast_exit import run_and_exit
+from protocol.hot_codec import parse_frames
 from protocol.link_zenoh import open_session, session_options
 from protocol.links import LinkError, open_link
 from protocol.missions import MissionFileError, load_mission
@@ -89,7 +90,8 @@ def _zenoh_session_key(url: str):
 
 class FlightSoftware:
     def __init__(self, ap: Autopilot, sim_url: str, gcs_urls: list[str], system_id: int,
-                 verbose: bool = True, keep_timings: bool = False, gcs_key: bytes | None = None):
+                 verbose: bool = True, keep_timings: bool = False, gcs_key: bytes | None = None,
+                 compiled_step: bool = True):
         self.ap = ap
         self.system_id = system_id
         self.verbose = verbose
@@ -126,9 +128,13 @@ class FlightSoftware:
         # own work per exchange for --stats, in fixed memory (a list grew 33 bytes an exchange)
         self.timings: TimingStats | None = TimingStats() if keep_timings else None
         self.signer: Signer | None = None
+        self.fast_steps = 0       # steps decoded whole by the compiled path (the rest message by message)
+        self.compiled_step = False
         try:
             self.sim = self._open(sim_url)
             self.sim.light = True      # the lockstep messages as hot_codec.LightMessage (issue 12)
+            # each ordinary step datagram in one compiled call (protocol/hot_decode.py)
+            self.compiled_step = bool(compiled_step) and self.sim.light_parsing
             for url in gcs_urls:
                 self.gcs.append(self._open(url))
         except Exception:
@@ -227,6 +233,41 @@ class FlightSoftware:
                 self.sim_errors += 1
                 if self.verbose:
                     print(f"vamex-fsw[{self.system_id}]: simulator message ignored: {e!r}", file=sys.stderr, flush=True)
+
+    def _on_sim_chunks(self, chunks, now: float) -> None:
+        """The received datagrams in order: an ordinary step whole (_whole_step), the rest as messages."""
+        sim = self.sim
+        for chunk in chunks:
+            if not self._whole_step(chunk, now):
+                msgs = sim.parse(chunk)
+                if msgs:
+                    self._on_sim(msgs, now)
+
+    def _whole_step(self, chunk: bytes, now: float) -> bool:
+        """A step datagram decoded in one compiled call (FrameAssembler.decode_whole_step) and
+        answered, with the state _on_sim_message would leave; False (nothing done) for any
+        datagram that is not an ordinary new step, or while a state waits for its ROPE_STATE."""
+        if self._pending_hil is not None or self._pending_rope is not None:
+            return False
+        t0 = time.perf_counter_ns()
+        fa = self.frames
+        fa.require_announcement = self.ap.on_estimator
+        got = fa.decode_whole_step(chunk, self.system_id)
+        if got is None:
+            return False
+        frame, state_pos, frames = got
+        hil, rope = parse_frames(chunk[state_pos:], None, light=True)[0]
+        self.sim.parsed(chunk, frames, time.perf_counter_ns() - t0)
+        self.fast_steps += 1
+        self._rope_seen = True
+        self._pending_since = now
+        try:
+            self._exchange(hil, rope, frame, now)
+        except Exception as e:             # as _on_sim: nothing the simulator sends may stop the vehicle
+            self.sim_errors += 1
+            if self.verbose:
+                print(f"vamex-fsw[{self.system_id}]: simulator step ignored: {e!r}", file=sys.stderr, flush=True)
+        return True
 
     def _on_sim_message(self, m, now: float) -> None:
         mid = m.get_msgId()                    # not m.id: a field named "id" (HIL_GPS, STATUSTEXT) hides it
@@ -413,12 +454,20 @@ class FlightSoftware:
         next_poll = now
         next_tick = now
         while not self._stop:
-            msgs = sim.recv(SIM_WAIT_S)
-            now = time.monotonic()
-            if msgs:
-                t0 = time.perf_counter_ns()
-                self._on_sim(msgs, now)
-                self.on_sim_ns += time.perf_counter_ns() - t0
+            if self.compiled_step:
+                chunks = sim.recv_chunks(SIM_WAIT_S)
+                now = time.monotonic()
+                if chunks:
+                    t0 = time.perf_counter_ns()
+                    self._on_sim_chunks(chunks, now)
+                    self.on_sim_ns += time.perf_counter_ns() - t0
+            else:
+                msgs = sim.recv(SIM_WAIT_S)
+                now = time.monotonic()
+                if msgs:
+                    t0 = time.perf_counter_ns()
+                    self._on_sim(msgs, now)
+                    self.on_sim_ns += time.perf_counter_ns() - t0
             if now >= next_poll:
                 self._poll_gcs(now)
                 next_poll = now + GCS_POLL_S
@@ -440,7 +489,9 @@ class FlightSoftware:
             s += (f", median {ts.median() * 1e6:.1f} us, p99 {ts.quantile(0.99) * 1e6:.1f} us, "
                   f"max {ts.max_s * 1e6:.0f} us")
         s += f"; transport send mean {self.send_ns / n / 1000.0:.1f} us"
-        parse_ns = self.sim.parse_ns if self.sim is not None else 0
+        # the link's parse runs inside _on_sim_chunks with the compiled step, before _on_sim without
+        parse_ns = self.sim.parse_ns if self.sim is not None and not self.compiled_step else 0
+        s += f"; steps decoded whole (compiled) {self.fast_steps} of {st.exchanges}"
         # the whole of it, waiting excluded (bench/lockstep.py reads this)
         return s + (f"; work per exchange (parse, sensor frames, step, send) "
                     f"{(parse_ns + self.on_sim_ns) / n / 1000.0:.1f} us")
@@ -471,6 +522,7 @@ def _warm_up(ap: Autopilot) -> None:
     sig = np.zeros(C.N_SIGNAL)
     command_step_into(x, ap.p, meas, np.array([0.0, 0.0, -0.2]), float(ap.yaw_rate_c), ap.period_us * 1e-6,
                       float(ap.w2), u, sig, np.zeros(6))
+    FrameAssembler().decode_whole_step(bytes(32), 1)    # the compiled step decoder (declines this)
     nav = ap.navigator
     if nav is not None:                  # the navigator's compiled step, then a fresh start
         f = new_frame()
@@ -502,6 +554,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--config", type=Path, default=DEFAULT_AUTOPILOT, help="flight-software settings file")
     p.add_argument("--duration", type=float, default=None, help="exit after this many wall seconds")
     p.add_argument("--stats", action="store_true", help="print the own work per exchange at exit")
+    p.add_argument("--codec", choices=("compiled", "python"), default="compiled",
+                   help="how each simulator step is decoded: an ordinary step datagram in one compiled call "
+                        "(protocol/hot_decode.py), or message by message; the same frames (default compiled)")
     p.add_argument("--quiet", action="store_true", help="do not print status texts on stderr")
     p.add_argument("--gcs-key", type=Path, default=None, metavar="FILE",
                    help="MAVLink 2 signing key file (vamex-gcs keygen FILE): sign to the ground stations, "
@@ -548,7 +603,7 @@ def main(argv: list[str] | None = None) -> int:
     gcs_urls = [u for u in gcs_urls if u.lower() != "none"]
     try:
         fsw = FlightSoftware(ap, sim_url, gcs_urls, n, verbose=not args.quiet, keep_timings=args.stats,
-                             gcs_key=gcs_key)
+                             gcs_key=gcs_key, compiled_step=args.codec == "compiled")
     except LinkError as e:
         print(f"vamex-fsw: {e}", file=sys.stderr)
         return 1

@@ -46,11 +46,11 @@ SLOT_MSG_IDS = (mv.MAVLINK_MSG_ID_HIL_SENSOR, mv.MAVLINK_MSG_ID_DISTANCE_SENSOR,
  S_ROPE_STATE) = range(len(SLOT_MSG_IDS))
 N_SLOTS = len(SLOT_MSG_IDS)
 MAX_ITEMS = max(len(LAYOUTS[i].names) for i in SLOT_MSG_IDS)
-SLOT_TABLE = np.zeros((N_SLOTS, 3), dtype=np.int64)        # msg_id, crc_extra, items
+SLOT_TABLE = np.zeros((N_SLOTS, 4), dtype=np.int64)        # msg_id, crc_extra, items, payload bytes
 TYPE_TABLE = np.zeros((N_SLOTS, MAX_ITEMS), dtype=np.int64)
 for _s, _mid in enumerate(SLOT_MSG_IDS):
     _lay = LAYOUTS[_mid]
-    SLOT_TABLE[_s] = (_mid, _lay.crc_extra, len(_lay.names))
+    SLOT_TABLE[_s] = (_mid, _lay.crc_extra, len(_lay.names), _lay.size)
     TYPE_TABLE[_s, :len(_lay.types)] = [_TYPE_CODES[t] for t in _lay.types]
 SLOT_BITS = np.array([MESSAGE_BITS.get(m, 0) for m in SLOT_MSG_IDS], dtype=np.int64)
 BUFFER_BYTES = 2048      # one datagram: at most 8 frames of at most 12 + 91 bytes

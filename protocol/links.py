@@ -194,22 +194,45 @@ class Link(ABC):
             remaining = deadline - time.monotonic()
             chunks = self._receive(max(0.0, remaining))
             msgs: list = []
-            light = self.light and self.datagram and self._signer is None
-            t0 = time.perf_counter_ns()
             for chunk in chunks:
-                self.stats.rx_chunks += 1
-                self.stats.rx_bytes += len(chunk)
-                if light:
-                    msgs.extend(self._parse_light(chunk))
-                else:
-                    msgs.extend(self._parser.feed(chunk, end_of_datagram=self.datagram))
-            if chunks:
-                self.parse_ns += time.perf_counter_ns() - t0
-            if msgs:
-                self._last_rx = time.monotonic()
+                msgs.extend(self.parse(chunk))
+            if msgs or remaining <= 0.0 or signal_count() != signals:
                 return msgs
-            if remaining <= 0.0 or signal_count() != signals:
-                return msgs
+
+    def recv_chunks(self, timeout_s: float = 0.0) -> list[bytes]:
+        """The raw chunks (datagrams, samples, stream reads) received within timeout_s, for a
+        caller that decodes some itself (vamex-fsw's compiled step, protocol/hot_decode.py):
+        each goes to parse() or is counted with parsed(). Returns early on a signal, as recv."""
+        self._check_open()
+        return self._receive(max(0.0, float(timeout_s)))
+
+    @property
+    def light_parsing(self) -> bool:
+        """Whether parse() gives LightMessages (light set, a datagram link, no signing)."""
+        return self.light and self.datagram and self._signer is None
+
+    def parse(self, chunk: bytes) -> list:
+        """The messages of one received chunk, as recv() returns them; counted in stats."""
+        t0 = time.perf_counter_ns()
+        self.stats.rx_chunks += 1
+        self.stats.rx_bytes += len(chunk)
+        if self.light_parsing:
+            msgs = self._parse_light(chunk)
+        else:
+            msgs = self._parser.feed(chunk, end_of_datagram=self.datagram)
+        self.parse_ns += time.perf_counter_ns() - t0
+        if msgs:
+            self._last_rx = time.monotonic()
+        return msgs
+
+    def parsed(self, chunk: bytes, frames: int, ns: int) -> None:
+        """Count a chunk of good frames that the caller decoded itself, in ns nanoseconds."""
+        st = self.stats
+        st.rx_chunks += 1
+        st.rx_bytes += len(chunk)
+        st.rx_frames += frames
+        self.parse_ns += ns
+        self._last_rx = time.monotonic()
 
     def _parse_light(self, chunk: bytes) -> list:
         """One datagram through hot_codec.parse_frames: LightMessages for the lockstep messages,

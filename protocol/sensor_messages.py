@@ -198,6 +198,9 @@ class FrameAssembler:
         self.sensors_seen = False
         self.status: str | None = None
         self._period_seen: int | None = None   # t - last_closed of the last two closed steps (kept by reset)
+        from protocol import hot_decode       # (it imports this module: not at the top)
+        self._close_whole = hot_decode.close_whole_step
+        self._whole_info = np.zeros(hot_decode.N_INFO, dtype=np.int64)
         self.reset()
 
     def reset(self) -> None:
@@ -243,6 +246,14 @@ class FrameAssembler:
         self._pending[mid] = d
         self._mask |= MESSAGE_BITS[mid]
         return None
+
+    def decode_whole_step(self, data: bytes, sysid: int):
+        """A whole step in one compiled call (protocol/hot_decode.py, issue 12): for an ordinary
+        datagram of vamex-sim (its sensor messages, SENSOR_STEP, HIL_STATE_QUATERNION, ROPE_STATE,
+        all of system sysid) that opens a new step, (frame, offset of HIL_STATE_QUATERNION in data,
+        frames in data), with counters and state exactly as feeding its messages would leave them
+        (status CLOSED). None for any other datagram, with nothing changed: feed its messages."""
+        return self._close_whole(self, data, sysid)
 
     def _malformed(self, msg, exc) -> None:
         self.counters.malformed += 1

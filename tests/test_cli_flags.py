@@ -64,6 +64,8 @@ _covers("test_sim_process.py::test_flight_software_that_stops_answering_is_detec
 _covers(f"{HERE}::test_sim_and_fsw_flags_in_one_flight", "vamex-fsw",
         "--vehicle-id --sim --gcs --rate --mission --autostart --augmentation --controller --config --stats")
 _covers(f"{HERE}::test_fsw_quiet_and_duration", "vamex-fsw", "--quiet --duration")
+_covers("test_codec_paths.py::test_compiled_and_codec_paths_fly_the_same", "vamex-fsw", "--codec")
+_covers("test_codec_paths.py::test_compiled_and_codec_paths_fly_the_same", "vamex-sim", "--codec")
 _covers("test_e2e_estimator.py::test_the_hop_flown_on_the_estimate_over_udp", "vamex-fsw", "--navigation")
 _covers("test_e2e_estimator.py::test_nav_and_balloon_files_are_read", "vamex-fsw", "--nav-config --balloon-estimator")
 _covers("test_fsw_signing.py::test_without_the_key_telemetry_and_reads_flow_but_commands_and_writes_are_refused",
