@@ -311,7 +311,7 @@ class FlightSoftware:
             self.streams.reset_sim()
         if t is not None and t >= self.streams.next_sim_due:
             due = self.streams.due(SIM, t)
-            self._broadcast([m for m in (self.tm.build(i) for i in due) if m is not None])
+            self._broadcast(self.tm.build_messages(due))
         if ap.events or ap.reached or ap.mission_changed:
             self._flush_events()
         t3 = time.perf_counter_ns()
@@ -401,7 +401,7 @@ class FlightSoftware:
             self.sim.send_messages([hb])
         due = self.streams.due(WALL, int(now * 1e6))
         if due:
-            self._broadcast([m for m in (self.tm.build(i) for i in due) if m is not None])
+            self._broadcast(self.tm.build_messages(due))
         self._flush_events()
 
     # --- loop --------------------------------------------------------------------------------------

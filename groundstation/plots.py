@@ -5,10 +5,12 @@ Read from the vehicle's messages in the log (vamex dialect, protocol.tlog.read_t
     position      LOCAL_POSITION_NED          (time_boot_ms)
     setpoint      POSITION_TARGET_LOCAL_NED   (time_boot_ms; NaN components skipped)
     rope          ROPE_STATE gamma, chi, tension (time_usec)
-    rotor speeds  HIL_ACTUATOR_CONTROLS or ACTUATOR_OUTPUT_STATUS, channels 0..5 as the dialect
+    rotor speeds  HIL_ACTUATOR_CONTROLS (the lockstep answers, 250 Hz, in a log recorded with
+                  --hil-tap) or else ACTUATOR_OUTPUT_STATUS (the vehicle's 10 Hz stream of the same
+                  commands, flightsw/services/rotor_telemetry.py), channels 0..5 as the dialect
                   defines them: c = (omega_c / omega_max)^2 -> rpm = rpm_max sqrt(c), rpm_max from
                   the vehicle's HIL_ACTUATOR_SCALE in the log (without one: % of rpm_max)
-                  (time_usec)
+                  (time_usec).
 
 The rope angles are the vehicle's own ROPE_STATE.gamma/chi, which the dialect defines in the body
 frame (eq. 15, protocol.rotation.rope_angles): the elevation above the rotor plane, not above the
@@ -35,8 +37,8 @@ from groundstation.errors import BadFile
 
 N_ROTORS = 6
 AZIMUTH_MIN_TILT_DEG = 88.0  # the azimuth is drawn only where the rope is tilted more than 2 deg
-_PLOTTED = ("LOCAL_POSITION_NED", "POSITION_TARGET_LOCAL_NED", "ROPE_STATE", "HIL_ACTUATOR_CONTROLS",
-            "ACTUATOR_OUTPUT_STATUS")
+_ROTOR_SOURCES = ("HIL_ACTUATOR_CONTROLS", "ACTUATOR_OUTPUT_STATUS")   # in order of preference
+_PLOTTED = ("LOCAL_POSITION_NED", "POSITION_TARGET_LOCAL_NED", "ROPE_STATE") + _ROTOR_SOURCES
 
 
 @dataclass
@@ -105,6 +107,7 @@ def read_series(path: str | Path, system: int | None = None) -> TlogSeries:
         srcs = Counter(m.get_srcSystem() for _, m in records if m.get_type() in _PLOTTED)
         system = srcs.most_common(1)[0][0] if srcs else None
     s.system = system
+    rotors: dict = {typ: ([], []) for typ in _ROTOR_SOURCES}
     for _, m in records:
         if m.get_srcSystem() != system:
             continue
@@ -119,16 +122,19 @@ def read_series(path: str | Path, system: int | None = None) -> TlogSeries:
         elif typ == "ROPE_STATE":
             s.rope_t.append(m.time_usec / 1e6)
             s.rope.append((m.gamma, m.chi, m.tension))
-        elif typ in ("HIL_ACTUATOR_CONTROLS", "ACTUATOR_OUTPUT_STATUS"):
-            if s.rotor_source not in (None, typ):
-                continue  # one source only (a log of both links would have both)
+        elif typ in rotors:
             values = m.controls if typ == "HIL_ACTUATOR_CONTROLS" else m.actuator
-            s.rotor_source = typ
-            s.rotor_t.append(m.time_usec / 1e6)
-            s.rotor_frac.append(_speed_fraction(values))
+            rotors[typ][0].append(m.time_usec / 1e6)
+            rotors[typ][1].append(_speed_fraction(values))
         elif typ == "HIL_ACTUATOR_SCALE":
             if math.isfinite(m.rpm_max) and m.rpm_max > 0.0:
                 s.rpm_max = float(m.rpm_max)
+    # one source only (a log of both links has both): the finer one, whatever the order in the log
+    for typ in _ROTOR_SOURCES:
+        if rotors[typ][0]:
+            s.rotor_source = typ
+            s.rotor_t, s.rotor_frac = rotors[typ]
+            break
     if not (s.pos_t or s.rope_t or s.rotor_t):
         found = ", ".join(f"{k} {v}" for k, v in s.types.most_common(8))
         raise BadFile(f"{path}: nothing to plot: no LOCAL_POSITION_NED, ROPE_STATE or rotor messages "

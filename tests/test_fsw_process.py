@@ -332,6 +332,39 @@ def _fly(sim, link, seconds, gcs=None, every=250):
             gcs.poll(0.0)
 
 
+def _check_rotor_telemetry(seen, log):
+    """ACTUATOR_OUTPUT_STATUS, SERVO_OUTPUT_RAW and ESC_STATUS at 10 Hz of simulated time, each the
+    rotor commands the simulator flew with at its time_usec (flightsw/services/rotor_telemetry.py)."""
+    flown = {int(row[0]): (bool(row[4]), row[5:11]) for row in log}      # t -> (armed, controls)
+    of = lambda typ: [m for m in seen if m.get_type() == typ]             # noqa: E731
+    aos, servo, esc = of("ACTUATOR_OUTPUT_STATUS"), of("SERVO_OUTPUT_RAW"), of("ESC_STATUS")
+    assert 250 <= len(aos) <= 310 and len(servo) == len(aos) and len(esc) == 2 * len(aos), \
+        (len(aos), len(servo), len(esc))
+    times = [m.time_usec for m in aos]
+    assert times == sorted(times) and all(b - a == 100_000 for a, b in zip(times, times[1:]) if b - a < 150_000)
+    armed_seen = 0
+    for m in aos:
+        armed, c = flown[m.time_usec]
+        assert m.active == 6 and list(m.actuator[:6]) == list(c) and not any(m.actuator[6:])
+        armed_seen += armed
+    assert armed_seen > 200
+    for m in servo:
+        armed, c = flown[m.time_usec]
+        pwm = [m.servo1_raw, m.servo2_raw, m.servo3_raw, m.servo4_raw, m.servo5_raw, m.servo6_raw]
+        assert pwm == ([round(1000 + 1000 * x) for x in c] if armed else [900] * 6), (m.time_usec, pwm, c)
+        assert m.servo7_raw == m.servo8_raw == 0
+    by_t = {}
+    for m in esc:
+        by_t.setdefault(m.time_usec, {})[m.index] = m
+    assert set(by_t) == set(times)
+    for t, pair in by_t.items():
+        _, c = flown[t]
+        assert sorted(pair) == [0, 4]
+        rpm = list(pair[0].rpm) + list(pair[4].rpm[:2])
+        assert rpm == [round(6000.0 * math.sqrt(x)) for x in c] and list(pair[4].rpm[2:]) == [0, 0]
+    assert max(max(m.rpm) for m in esc) > 3000        # in flight: the hover needs about 4,500 rpm
+
+
 def test_gcs_driven_lockstep_flight_then_simulator_loss(vehicle):
     """Arm, upload, start over the GCS link while a lockstep stand-in is the simulator; the
     commands land between two exchanges (time stands still while the test waits for the ACK),
@@ -387,6 +420,7 @@ def test_gcs_driven_lockstep_flight_then_simulator_loss(vehicle):
     assert 250 <= len(lp) <= 310 and abs(max(m.y for m in lp) - 5.0) < 0.2
     states = {m.landed_state for m in seen if m.get_type() == "EXTENDED_SYS_STATE"}
     assert mav.MAV_LANDED_STATE_IN_AIR in states
+    _check_rotor_telemetry(seen, sim.log)
     # and it recovers when a simulator comes back (a new run: time starts at 0 again)
     sim.restart()
     n = len(gcs.seen)
@@ -394,6 +428,41 @@ def test_gcs_driven_lockstep_flight_then_simulator_loss(vehicle):
     gcs.wait("STATUSTEXT", lambda m: "simulator connected" in m.text, since=n, timeout=3.0)
     assert gcs.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == mav.MAV_RESULT_ACCEPTED
     assert gcs.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 0).result == mav.MAV_RESULT_ACCEPTED
+
+
+def test_rotor_streams_follow_set_message_interval(vehicle):
+    """The rotor streams are streams like the others: MAV_CMD_SET_MESSAGE_INTERVAL changes them
+    in simulated time (ESC_STATUS to 20 Hz, SERVO_OUTPUT_RAW off), 0 restores the 10 Hz default;
+    disarmed, the PWM is PX4's disarmed 900 us and the commands are 0."""
+    proc, gcs, sim_link = vehicle
+    sim = PlantStandIn()
+    _fly(sim, sim_link, 0.2)
+    cmd = mav.MAV_CMD_SET_MESSAGE_INTERVAL
+    try:
+        assert gcs.command(cmd, mav.MAVLINK_MSG_ID_ESC_STATUS, 50_000).result == mav.MAV_RESULT_ACCEPTED
+        assert gcs.command(cmd, mav.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW, -1).result == mav.MAV_RESULT_ACCEPTED
+        n = len(gcs.seen)
+        assert gcs.command(mav.MAV_CMD_GET_MESSAGE_INTERVAL, mav.MAVLINK_MSG_ID_ESC_STATUS).result == mav.MAV_RESULT_ACCEPTED
+        mi = gcs.wait("MESSAGE_INTERVAL", lambda m: m.message_id == mav.MAVLINK_MSG_ID_ESC_STATUS, since=n)
+        assert mi.interval_us == 50_000
+        gcs.poll(0.2)
+        n, t0 = len(gcs.seen), sim.t_us
+        _fly(sim, sim_link, 2.0, gcs)
+        gcs.poll(0.3)
+        new = [m for m in gcs.seen[n:] if getattr(m, "time_usec", -1) >= t0]
+        count = lambda typ: sum(m.get_type() == typ for m in new)      # noqa: E731
+        assert 19 <= count("ACTUATOR_OUTPUT_STATUS") <= 21
+        assert 2 * 39 <= count("ESC_STATUS") <= 2 * 41
+        assert count("SERVO_OUTPUT_RAW") == 0
+        assert all(not any(m.actuator) for m in new if m.get_type() == "ACTUATOR_OUTPUT_STATUS")
+    finally:
+        for mid in (mav.MAVLINK_MSG_ID_ESC_STATUS, mav.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW):
+            assert gcs.command(cmd, mid, 0).result == mav.MAV_RESULT_ACCEPTED
+    n, t0 = len(gcs.seen), sim.t_us
+    _fly(sim, sim_link, 1.0, gcs)
+    gcs.poll(0.3)
+    servo = [m for m in gcs.seen[n:] if m.get_type() == "SERVO_OUTPUT_RAW" and m.time_usec >= t0]
+    assert 9 <= len(servo) <= 11 and all(m.servo1_raw == m.servo6_raw == 900 for m in servo)
 
 
 # --- autostart over UDP: deterministic, re-sent states, a new simulator run -------------------------

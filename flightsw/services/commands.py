@@ -183,7 +183,7 @@ class CommandHandler:
             m = self.tm.build(mid)
             if m is None:
                 return self._refuse(TEMPORARILY_REJECTED, command, f"message {mid}: no data yet")
-            return ACCEPTED, [(REPLY, m)]
+            return ACCEPTED, [(REPLY, x) for x in (m if isinstance(m, list) else [m])]   # ESC_STATUS: 2
         if command == CMD.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             return ACCEPTED, [(REPLY, self.tm.autopilot_version())]
         return self._refuse(UNSUPPORTED, command, "not supported")

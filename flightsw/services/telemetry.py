@@ -2,8 +2,9 @@
 
 Two clocks, as a HIL autopilot needs them:
 * state messages (ATTITUDE, LOCAL_POSITION_NED, GLOBAL_POSITION_INT, POSITION_TARGET_LOCAL_NED,
-  ROPE_STATE, and the navigator's ESTIMATOR_STATUS and ODOMETRY, flightsw/services/nav_telemetry.py)
-  carry the state and are scheduled in SIMULATED time: decimated in the
+  ROPE_STATE, the navigator's ESTIMATOR_STATUS and ODOMETRY, flightsw/services/nav_telemetry.py,
+  and the rotor commands ACTUATOR_OUTPUT_STATUS, SERVO_OUTPUT_RAW, ESC_STATUS,
+  flightsw/services/rotor_telemetry.py) carry the state and are scheduled in SIMULATED time: decimated in the
   lockstep loop (one integer compare per exchange), so a run faster than real time sends them
   faster in wall time but never more often per simulated second. ATTITUDE, LOCAL_POSITION_NED
   and GLOBAL_POSITION_INT give what the controller flies on (the autopilot's measurement): the
@@ -27,6 +28,7 @@ from protocol.geodesy import ned_to_geodetic
 
 from ..control import controller as C
 from .. import modes as M
+from . import rotor_telemetry as RT
 from .nav_telemetry import NavTelemetry
 
 SIM = 0
@@ -47,6 +49,9 @@ ID_ACTUATOR_SCALE = mav.MAVLINK_MSG_ID_HIL_ACTUATOR_SCALE
 ID_ESTIMATOR_STATUS = mav.MAVLINK_MSG_ID_ESTIMATOR_STATUS
 ID_HIL_STATE_QUATERNION = mav.MAVLINK_MSG_ID_HIL_STATE_QUATERNION
 ID_ODOMETRY = mav.MAVLINK_MSG_ID_ODOMETRY
+ID_ACTUATOR_OUTPUT_STATUS = mav.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS
+ID_SERVO_OUTPUT_RAW = mav.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW
+ID_ESC_STATUS = mav.MAVLINK_MSG_ID_ESC_STATUS
 
 # msg id -> (clock, default interval in us of that clock)
 DEFAULT_STREAMS = {
@@ -58,6 +63,9 @@ DEFAULT_STREAMS = {
     ID_HIL_STATE_QUATERNION: (SIM, 100_000),   # the simulator's truth, as received (PX4's ground-truth stream)
     ID_ESTIMATOR_STATUS: (SIM, 500_000),     # 2 Hz and
     ID_ODOMETRY: (SIM, 100_000),             # 10 Hz: within PX4's defaults (1-5 Hz, 10-30 Hz)
+    ID_ACTUATOR_OUTPUT_STATUS: (SIM, 100_000),   # the rotor commands, 10 Hz (issue 13, item 3)
+    ID_SERVO_OUTPUT_RAW: (SIM, 100_000),
+    ID_ESC_STATUS: (SIM, 100_000),               # two messages per period (4 ESCs each)
     ID_SYS_STATUS: (WALL, 1_000_000),
     ID_EXTENDED_SYS_STATE: (WALL, 1_000_000),
     ID_MISSION_CURRENT: (WALL, 1_000_000),
@@ -188,6 +196,8 @@ class Telemetry:
             ID_EXTENDED_SYS_STATE: self.extended_sys_state, ID_MISSION_CURRENT: self.mission_current,
             ID_HOME_POSITION: self.home_position, ID_AUTOPILOT_VERSION: self.autopilot_version,
             ID_ACTUATOR_SCALE: self.actuator_scale, ID_HIL_STATE_QUATERNION: self.hil_state,
+            ID_ACTUATOR_OUTPUT_STATUS: self.actuator_output_status, ID_SERVO_OUTPUT_RAW: self.servo_output_raw,
+            ID_ESC_STATUS: self.esc_status,
         }
         nav = getattr(autopilot, "navigator", None)
         self.nav = NavTelemetry(nav) if nav is not None else None
@@ -196,9 +206,23 @@ class Telemetry:
             self._builders[ID_ODOMETRY] = self.odometry
 
     def build(self, msg_id: int):
-        """The message with this id now, or None when there is nothing to report yet."""
+        """The message with this id now (a list where one period takes several: ESC_STATUS), or
+        None when there is nothing to report yet."""
         b = self._builders.get(msg_id)
         return b() if b is not None else None
+
+    def build_messages(self, msg_ids) -> list:
+        """The messages of these ids, flat, the ones with nothing to report left out."""
+        out = []
+        for mid in msg_ids:
+            m = self.build(mid)
+            if m is None:
+                continue
+            if isinstance(m, list):
+                out.extend(m)
+            else:
+                out.append(m)
+        return out
 
     def _ms(self) -> int:
         t = self.ap.t_us
@@ -315,6 +339,26 @@ class Telemetry:
         v = self.ap.params.vehicle
         return codec.encode_actuator_scale(self.ap.t_us or 0, v.rpm_max, len(v.rotor_spin),
                                            f"{self.ap.params.source} vehicle.rpm_max")
+
+    # --- rotor commands of the last answer (flightsw/services/rotor_telemetry.py) -----------------
+    def _rotors(self):
+        """(time_usec, controls, rotor count) of the last answer, or None before the first state."""
+        ap = self.ap
+        if ap.t_us is None:
+            return None
+        return ap.t_us, ap.controls, len(ap.params.vehicle.rotor_spin)
+
+    def actuator_output_status(self):
+        r = self._rotors()
+        return None if r is None else RT.actuator_output_status(*r)
+
+    def servo_output_raw(self):
+        r = self._rotors()
+        return None if r is None else RT.servo_output_raw(*r, self.ap.armed)
+
+    def esc_status(self):
+        r = self._rotors()
+        return None if r is None else RT.esc_status(*r, self.ap.params.vehicle.rpm_max)
 
     def hil_state(self):
         """The simulator's last good HIL_STATE_QUATERNION (truth), field for field."""

@@ -32,6 +32,11 @@
   which the controller's allocation works, so that float32 rounding happens on the quantity the
   plant integrates.) Both ends state their omega_max: the simulator announces its own in
   HIL_ACTUATOR_SCALE; the autopilot compares it with its own and refuses to arm on a mismatch.
+
+  ESC_STATUS (#291) is a message of MAVLink's common.xml (work in progress there, streamed by PX4
+  since v1.12 and shown by QGroundControl) that the pinned common.xml of pymavlink 2.4.50 does not
+  carry; it is defined below with common.xml's id, field order and types, so its CRC extra (10)
+  and length (57) are the ones PX4 and the ground stations use (tests/test_rotor_telemetry.py).
 -->
 <mavlink>
   <include>common.xml</include>
@@ -68,6 +73,14 @@
     </enum>
   </enums>
   <messages>
+    <message id="291" name="ESC_STATUS">
+      <description>ESC information for higher rate streaming (common.xml's definition, id, fields and types unchanged; see the comment at the top of this file). On this vehicle the autopilot sends it at 10 Hz of simulated time, two messages per period (index 0: rotors 1-4, index 4: rotors 5-6), with the rotor speed COMMANDS omega_c,i in rpm: the simulator's measured rotor speeds do not reach the autopilot (docs/processes.md, "Rotor telemetry").</description>
+      <field type="uint8_t" name="index" instance="true">Index of the first ESC in this message. minValue = 0, maxValue = 60, increment = 4.</field>
+      <field type="uint64_t" name="time_usec" units="us">Timestamp (UNIX Epoch time or time since system boot). The receiving end can infer timestamp format (since 1.1.1970 or since system boot) by checking for the magnitude of the number.</field>
+      <field type="int32_t[4]" name="rpm" units="rpm">Reported motor RPM from each ESC (negative for reverse rotation).</field>
+      <field type="float[4]" name="voltage" units="V">Voltage measured from each ESC.</field>
+      <field type="float[4]" name="current" units="A">Current measured from each ESC.</field>
+    </message>
     <message id="61000" name="ROPE_STATE">
       <description>Sent from simulation to autopilot with each HIL_STATE_QUATERNION in lockstep (same time_usec), and forwarded by the autopilot to ground stations unchanged. State of the rope and of the balloon relative to the vehicle: x..vz are r^RQ = r^Q - r^R and its rate in NED (not rotated into the body frame); gamma and chi are the paper's eq. (15) rope angles of the same r^RQ seen from the body frame B. The balloon's relative position and velocity are the measurement of the oscillation-damping augmentations (TVA, PCA). Reference implementation of gamma and chi: protocol/rotation.py rope_angles.</description>
       <field type="uint64_t" name="time_usec" units="us">Timestamp (simulated time since start of the run), equal to the time_usec of the HIL_STATE_QUATERNION it accompanies.</field>
