@@ -7,7 +7,8 @@ writes protocol/mavlink_vamex.py there as `vamex` in both folders, so that
     mavlogdump.py --dialect vamex FLIGHT.tlog
 
 decodes every message we send (ROPE_STATE, BEACON_RANGES, ROPE_SENSOR, SENSOR_STEP,
-HIL_ACTUATOR_SCALE besides the common set) instead of showing UNKNOWN_61000. scripts/setup.sh
+HIL_ACTUATOR_SCALE, and ESC_STATUS, which pymavlink's common.xml lacks, besides the common set)
+instead of showing UNKNOWN_61000. scripts/setup.sh
 runs `install` in the project's venv; it rewrites the files only when they differ (a new pymavlink
 or a changed dialect), and `check` says whether they are current (exit 1 if not). In Python,
 protocol.tlog.use_with_pymavlink() registers the module without writing anything.

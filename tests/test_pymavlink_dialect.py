@@ -9,7 +9,8 @@ from protocol import pymavlink_dialect
 from protocol.tlog import TlogWriter
 
 MAVLOGDUMP = Path(sys.executable).parent / "mavlogdump.py"
-OURS = sorted(i for i, cls in mv.mavlink_map.items() if i >= 61000)      # the vamex.xml messages
+# the vamex.xml messages: ours (61000-61099) and ESC_STATUS (291, common.xml's, not in pymavlink's)
+OURS = [mv.MAVLINK_MSG_ID_ESC_STATUS] + sorted(i for i, cls in mv.mavlink_map.items() if i >= 61000)
 
 
 def _tlog(path: Path) -> list[str]:
@@ -41,13 +42,14 @@ def test_mavlogdump_decodes_our_messages_with_the_installed_dialect(tmp_path):
     assert pymavlink_dialect.install() == []         # nothing to rewrite when current
     path = tmp_path / "flight.tlog"
     names = _tlog(path)
-    assert names == ["ROPE_STATE", "BEACON_RANGES", "ROPE_SENSOR", "SENSOR_STEP", "HIL_ACTUATOR_SCALE"]
+    assert names == ["ESC_STATUS", "ROPE_STATE", "BEACON_RANGES", "ROPE_SENSOR", "SENSOR_STEP", "HIL_ACTUATOR_SCALE"]
     out = _dump(path, "--dialect", "vamex")
     for name in names + ["HEARTBEAT"]:
         assert f"{name} {{" in out, (name, out)
     assert "UNKNOWN" not in out
     # the stock default dialect: what a user without it sees
-    assert "UNKNOWN_61000" in _dump(path)
+    stock = _dump(path)
+    assert "UNKNOWN_61000" in stock and "UNKNOWN_291" in stock
 
 
 def test_a_stale_copy_is_rewritten(tmp_path):
