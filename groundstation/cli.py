@@ -3,9 +3,10 @@
     vamex-gcs [--connect URL] [--vehicle N] [--timeout S] [--tlog FILE] [--key FILE] COMMAND ...
 
 Commands: upload FILE, download [FILE], clear, arm, disarm, takeoff ALT, start, hold, land,
-mode [NAME], param list|get|set|save|load, monitor, record FILE.tlog, plot FILE.tlog, fly FILE,
-check FILE, keygen FILE. Exit codes: groundstation.errors (0 ok, 1 refused/failed, 2 usage, 3 bad file,
-4 no answer in time, 130 interrupted).
+mode [NAME], param list|get|set|save|load, monitor [--foxglove [PORT]], record FILE.tlog,
+plot FILE.tlog, export FILE.tlog FILE.mcap, fly FILE, check FILE, keygen FILE. Exit codes:
+groundstation.errors (0 ok, 1 refused/failed, 2 usage, 3 bad file, 4 no answer in time,
+130 interrupted).
 """
 
 from __future__ import annotations
@@ -146,6 +147,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--interval", type=float, default=None, metavar="S",
                    help="refresh period (default 0.5 s on a terminal, 1 s otherwise)")
     p.add_argument("--once", action="store_true", help="print one full view (after 1.5 s of listening) and exit")
+    p.add_argument("--foxglove", nargs="?", type=int, const=8765, default=None, metavar="PORT",
+                   help="also serve the flight live to Foxglove (WebSocket, ws://127.0.0.1:PORT, default 8765)")
+    p.add_argument("--foxglove-host", default="127.0.0.1", metavar="HOST",
+                   help="address the Foxglove server listens on (default 127.0.0.1; 0.0.0.0 for other machines)")
+    p.add_argument("--vehicle-file", default=None, metavar="FILE",
+                   help="vehicle file for the 3D scene's sizes (default vehicles/vamex_hexrotor.toml)")
     p = cmd("record", "record a .tlog of everything on the link until Ctrl-C or --duration")
     p.add_argument("file", metavar="FILE.tlog")
     p.add_argument("--duration", type=float, default=None, metavar="S")
@@ -153,6 +160,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("file", metavar="FILE.tlog")
     p.add_argument("-o", "--output", default=None, metavar="OUT.png", help="default: FILE.png")
     p.add_argument("--system", type=int, default=None, help="vehicle system id in the log (default: guessed)")
+    p = cmd("export", "write a .tlog as MCAP for Foxglove: 3D pose, balloon and rope, setpoint, plots",
+            online=False)
+    p.add_argument("file", metavar="FILE.tlog")
+    p.add_argument("output", metavar="FILE.mcap")
+    p.add_argument("--system", type=int, default=None, help="vehicle system id in the log (default: guessed)")
+    p.add_argument("--vehicle-file", default=None, metavar="FILE",
+                   help="vehicle file for the 3D scene's sizes (default vehicles/vamex_hexrotor.toml)")
     p = cmd("fly", "upload FILE, arm, start, follow the mission to the end, print a summary")
     p.add_argument("file")
     p.add_argument("--max-time", type=float, default=None, metavar="S", help="give up after S wall seconds")
@@ -494,9 +508,31 @@ def cmd_param(args) -> int:
 
 
 def cmd_monitor(args) -> int:
+    live = None
+    if args.foxglove is not None:
+        from groundstation.foxglove_out import LiveServer
+
+        if not 0 <= args.foxglove <= 65535:
+            raise GcsError(f"--foxglove: port must be 0..65535, got {args.foxglove}")
+        live = LiveServer(args.foxglove, args.foxglove_host, args.vehicle_file)
+        _err(f"Foxglove: open connection {live.url} (Foxglove WebSocket)")
+    try:
+        return _monitor(args, live)
+    finally:
+        if live is not None:
+            live.close()
+
+
+def _monitor(args, live) -> int:
     from groundstation.monitor import MonitorView
 
     with _connected(args) as conn:
+        if live is not None:
+            conn.add_listener(live.feed)
+            # the rotor scaling now rather than at its next 5 s: /rotors in rpm from the start
+            # (fire and forget: a vehicle without HIL_ACTUATOR_SCALE refuses, /rotors keeps fractions)
+            conn.send(mv.MAVLink_command_long_message(*conn.target, mv.MAV_CMD_REQUEST_MESSAGE, 0,
+                                                      mv.MAVLINK_MSG_ID_HIL_ACTUATOR_SCALE, 0, 0, 0, 0, 0, 0))
         view = MonitorView(conn)
         if args.once:
             conn.pump(1.5)
@@ -555,6 +591,21 @@ def cmd_plot(args) -> int:
     return EXIT_OK
 
 
+def cmd_export(args) -> int:
+    from groundstation.foxglove_out import export_tlog
+
+    stats = export_tlog(args.file, args.output, args.vehicle_file, args.system)
+    if stats["truncated"]:
+        _err(f"{PROG}: warning: {args.file} ends inside a record (cut off); exported the complete records before it")
+    if stats["bad_frames"] or stats["bad_bytes"]:
+        _err(f"{PROG}: warning: {args.file}: skipped {stats['bad_frames']} corrupt frame(s) and "
+             f"{stats['bad_bytes']} byte(s) not understood")
+    _out(f"wrote {args.output}")
+    for k, v in stats.items():
+        _out(f"  {k}: {v:.3f}" if isinstance(v, float) else f"  {k}: {v}")
+    return EXIT_OK
+
+
 def cmd_fly(args) -> int:
     from groundstation.flight import MissionFollower
 
@@ -592,7 +643,8 @@ def cmd_fly(args) -> int:
 COMMANDS = {
     "upload": cmd_upload, "download": cmd_download, "clear": cmd_clear, "arm": cmd_arm, "disarm": cmd_disarm,
     "takeoff": cmd_takeoff, "start": cmd_start, "hold": cmd_hold, "land": cmd_land, "mode": cmd_mode,
-    "param": cmd_param, "monitor": cmd_monitor, "record": cmd_record, "plot": cmd_plot, "fly": cmd_fly,
+    "param": cmd_param, "monitor": cmd_monitor, "record": cmd_record, "plot": cmd_plot, "export": cmd_export,
+    "fly": cmd_fly,
     "check": cmd_check, "keygen": cmd_keygen,
 }
 

@@ -30,10 +30,8 @@ from pathlib import Path
 
 import numpy as np
 
-from protocol.frames import RxCounters
-from protocol.tlog import read_tlog
-
 from groundstation.errors import BadFile
+from groundstation.tlog_file import load_tlog
 
 N_ROTORS = 6
 AZIMUTH_MIN_TILT_DEG = 88.0  # the azimuth is drawn only where the rope is tilted more than 2 deg
@@ -89,28 +87,10 @@ def _speed_fraction(controls) -> list[float]:
 
 
 def read_series(path: str | Path, system: int | None = None) -> TlogSeries:
-    path = Path(path)
-    if not path.is_file():
-        raise BadFile(f"{path}: no such file")
-    counters = RxCounters()
-    try:
-        records = list(read_tlog(path, counters))
-    except OSError as exc:
-        raise BadFile(f"{path}: cannot read: {exc.strerror or exc}") from None
-    s = TlogSeries(str(path), records=len(records))
-    if not records:
-        raise BadFile(f"{path}: not a tlog, or no MAVLink records in it "
-                      f"({counters.rx_bad_bytes} bytes not understood)")
-    for _, m in records:
-        s.types[m.get_type()] += 1
-    if system is None:
-        srcs = Counter(m.get_srcSystem() for _, m in records if m.get_type() in _PLOTTED)
-        system = srcs.most_common(1)[0][0] if srcs else None
-    s.system = system
+    tl = load_tlog(path, _PLOTTED, system)
+    s = TlogSeries(str(tl.path), records=len(tl.records), types=tl.types, system=tl.system)
     rotors: dict = {typ: ([], []) for typ in _ROTOR_SOURCES}
-    for _, m in records:
-        if m.get_srcSystem() != system:
-            continue
+    for _, m in tl.vehicle_messages():
         typ = m.get_type()
         if typ == "LOCAL_POSITION_NED":
             s.pos_t.append(m.time_boot_ms / 1000.0)

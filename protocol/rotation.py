@@ -22,6 +22,8 @@ _jitcache.configure()
 
 import math  # noqa: E402
 
+import numpy as np  # noqa: E402
+
 from numba import njit  # noqa: E402
 
 
@@ -68,3 +70,15 @@ def rope_angles(r_rel_ned, quat_wxyz) -> tuple[float, float]:
     x, y, z = (float(v) for v in r_rel_ned)
     q0, q1, q2, q3 = (float(v) for v in quat_wxyz)
     return rope_angles_ned(x, y, z, q0, q1, q2, q3)
+
+
+def quat_from_euler(roll, pitch, yaw):
+    """Quaternion (scalar first, numpy array) of R_IB = R_z(-psi) R_y(-theta) R_x(-phi) (paper Sect. 2.2,
+    ZYX convention): the simulator's initial attitude, the ground station's ATTITUDE -> quaternion."""
+    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
+    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
+    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
+    return np.array([cr * cp * cy + sr * sp * sy,
+                     sr * cp * cy - cr * sp * sy,
+                     cr * sp * cy + sr * cp * sy,
+                     cr * cp * sy - sr * sp * cy])

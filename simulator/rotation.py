@@ -4,20 +4,8 @@ The rotation matrix itself (dcm_tuple) is protocol/rotation.py's, shared with th
 """
 import math
 
-import numpy as np
-
 from protocol.rotation import dcm_tuple  # noqa: F401  (re-exported: the one quaternion -> DCM)
-
-
-def quat_from_euler(roll, pitch, yaw):
-    """Quaternion of R_IB = R_z(-psi) R_y(-theta) R_x(-phi) (paper Sect. 2.2, ZYX convention)."""
-    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
-    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
-    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
-    return np.array([cr * cp * cy + sr * sp * sy,
-                     sr * cp * cy - cr * sp * sy,
-                     cr * sp * cy + sr * cp * sy,
-                     cr * cp * sy - sr * sp * cy])
+from protocol.rotation import quat_from_euler  # noqa: F401  (re-exported; shared with the ground station)
 
 
 def euler_from_quat(q):

@@ -98,7 +98,7 @@ def test_gcs_help_lists_every_command():
     r = run_gcs("--help", timeout=30)
     assert r.returncode == 0
     for cmd in ("upload", "download", "clear", "arm", "disarm", "takeoff", "start", "hold", "land", "mode",
-                "param", "monitor", "record", "plot", "fly"):
+                "param", "monitor", "record", "plot", "export", "fly"):
         assert cmd in r.stdout
     for opt in ("--connect", "--vehicle", "--timeout", "--tlog"):
         assert opt in r.stdout
