@@ -278,3 +278,14 @@ def test_monitor_refuses_a_foxglove_port_in_use():
         r = run_gcs("--connect", new_bus().gcs_url, "--timeout", "1", "monitor", "--foxglove", str(port), "--once")
     assert r.returncode == 1 and f"cannot serve Foxglove on 127.0.0.1:{port}" in r.stderr, r.output
     assert "Address already in use" in r.stderr
+
+
+def test_log_times_never_decrease_across_a_new_simulator_run():
+    """A tlog of two runs (the vehicle clock starts again at 0): the second run's log times go on
+    from the first's end; a message a little older than the last (another clock) keeps the last."""
+    from groundstation.foxglove_scene import FlightScene
+
+    scene = FlightScene(load_geometry())
+    rope = lambda t: mav.MAVLink_rope_state_message(t, 0, 0, -5, 0, 0, 0, 5, 0.1, 1.5, 0.0)   # noqa: E731
+    times = [scene.feed(rope(t))[0][1] for t in (5_000_000, 6_000_000, 5_999_000, 100_000, 200_000)]
+    assert times == [5_000_000_000, 6_000_000_000, 6_000_000_000, 6_000_000_000, 6_100_000_000]
