@@ -207,6 +207,8 @@ def _connected(args):
                       statustext_out=None if args.quiet else sys.stderr, hil_tap=args.hil_tap, key=key)
     try:
         conn.wait_vehicle()
+        if args.tlog:
+            _ask_rotor_scale(conn)   # a recording carries the scaling from its start (plot, export)
         yield conn
     except NoAnswer as exc:
         # a vehicle that refuses unsigned commands just does not answer (VehicleNotFound gives
@@ -217,6 +219,14 @@ def _connected(args):
         raise
     finally:
         conn.close()
+
+
+def _ask_rotor_scale(conn: Connection) -> None:
+    """HIL_ACTUATOR_SCALE now rather than at its next 5 s of wall time: a flight at full speed
+    can end before it (fire and forget: a vehicle without it refuses, and rotor commands stay
+    fractions of rpm_max)."""
+    conn.send(mv.MAVLink_command_long_message(*conn.target, mv.MAV_CMD_REQUEST_MESSAGE, 0,
+                                              mv.MAVLINK_MSG_ID_HIL_ACTUATOR_SCALE, 0, 0, 0, 0, 0, 0))
 
 
 def _wait_heartbeat(conn: Connection, pred, timeout_s: float):
@@ -529,10 +539,7 @@ def _monitor(args, live) -> int:
     with _connected(args) as conn:
         if live is not None:
             conn.add_listener(live.feed)
-            # the rotor scaling now rather than at its next 5 s: /rotors in rpm from the start
-            # (fire and forget: a vehicle without HIL_ACTUATOR_SCALE refuses, /rotors keeps fractions)
-            conn.send(mv.MAVLink_command_long_message(*conn.target, mv.MAV_CMD_REQUEST_MESSAGE, 0,
-                                                      mv.MAVLINK_MSG_ID_HIL_ACTUATOR_SCALE, 0, 0, 0, 0, 0, 0))
+            _ask_rotor_scale(conn)   # /rotors in rpm from the start
         view = MonitorView(conn)
         if args.once:
             conn.pump(1.5)
