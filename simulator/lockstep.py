@@ -42,7 +42,9 @@ from .params import VehicleParams
 from .rope import rope_tension
 from .sensors.suite import SensorSuite, sensors_close_step, sensors_physics_step
 from .truth_log import BLOCK_ROWS, MemorySink
+from .scenario import Scenario
 from .wind import Wind, WindConfig
+from .wind_field import NO_PROFILE, StreamedWind, step_wind
 
 PHYSICS_DT_US = 1000                  # 1 kHz RK4, always
 SIM_COMPONENT = mv.MAV_COMP_ID_USER1  # 25: "the simulator" of vehicle N
@@ -109,23 +111,28 @@ def outputs_into(x, u_c, wind, p, out, aux):
 
 
 @njit(cache=True, error_model="numpy")
-def advance_into(x, u_c, winds, p, dt, work, out, aux, x_row, u_row, w_row):
+def advance_into(x, u_c, winds, prof, p, dt, work, out, aux, x_row, u_row, w_row, w6):
     """One exchange: log (x, u_c, winds) into the rows, hold u_c over len(winds) RK4 steps of dt
-    (winds[s] over step s), then write the outputs at the new state (held u_c, last wind)."""
+    (winds[s] over step s), then write the outputs at the new state (held u_c, last wind). With
+    a scenario (prof not empty) winds are (mean, uniform) rows and the plant gets, and the log
+    holds, the wind of each body at its height (simulator/wind_field.py; w6 scratch of 6)."""
     for j in range(x.shape[0]):
         x_row[j] = x[j]
     for j in range(6):
         u_row[j] = u_c[j]
     n = winds.shape[0]
+    w = winds[0]
     for s in range(n):
-        for j in range(3):
-            w_row[s, j] = winds[s, j]
-        plant.rk4_steps_into(x, u_c, winds[s], p, dt, 1, work)
-    outputs_into(x, u_c, winds[n - 1], p, out, aux)
+        w = step_wind(x, winds, s, prof, w6)
+        for j in range(w_row.shape[1]):
+            w_row[s, j] = w[j]
+        plant.rk4_steps_into(x, u_c, w, p, dt, 1, work)
+    outputs_into(x, u_c, w, p, out, aux)
 
 
 @njit(cache=True, error_model="numpy")
-def advance_sensed_into(x, u_c, winds, p, dt, work, out, aux, x_row, u_row, w_row, t_us, dt_us, st, frame):
+def advance_sensed_into(x, u_c, winds, prof, p, dt, work, out, aux, x_row, u_row, w_row, w6, t_us, dt_us, st,
+                        frame):
     """advance_into with the sensor suite: the same RK4 steps (so the same trajectory, bit for
     bit), after each one the suite's physics step (IMU, flow integral), and at the end, t_us +
     len(winds) dt_us = t_(k+1), the frame of step k+1 (simulator/sensors/suite.py)."""
@@ -134,13 +141,15 @@ def advance_sensed_into(x, u_c, winds, p, dt, work, out, aux, x_row, u_row, w_ro
     for j in range(6):
         u_row[j] = u_c[j]
     n = winds.shape[0]
+    w = winds[0]
     for s in range(n):
-        for j in range(3):
-            w_row[s, j] = winds[s, j]
-        plant.rk4_steps_into(x, u_c, winds[s], p, dt, 1, work)
+        w = step_wind(x, winds, s, prof, w6)
+        for j in range(w_row.shape[1]):
+            w_row[s, j] = w[j]
+        plant.rk4_steps_into(x, u_c, w, p, dt, 1, work)
         t_us += dt_us
-        sensors_physics_step(x, u_c, winds[s], p, t_us, st)
-    outputs_into(x, u_c, winds[n - 1], p, out, aux)
+        sensors_physics_step(x, u_c, w, p, t_us, st)
+    outputs_into(x, u_c, w, p, out, aux)
     sensors_close_step(x, p, t_us, st, frame)
 
 
@@ -178,7 +187,7 @@ class Lockstep:
     def __init__(self, vp: VehicleParams, *, vehicle_id: int = 1, period_us: int = 4000,
                  wind: WindConfig | None = None, end_time_us: int | None = None,
                  log: bool = True, p: np.ndarray | None = None, sink=None,
-                 sensors: SensorSuite | None = None) -> None:
+                 sensors: SensorSuite | None = None, scenario: Scenario | None = None) -> None:
         if period_us % PHYSICS_DT_US or not MIN_PERIOD_US <= period_us <= MAX_PERIOD_US:
             raise ValueError(f"period {period_us} us is not a multiple of {PHYSICS_DT_US} us in "
                              f"{MIN_PERIOD_US}..{MAX_PERIOD_US}")
@@ -196,10 +205,23 @@ class Lockstep:
         # with another one refuses to arm instead of being rescaled silently
         self.omega_max = vp.propulsion.rpm_max * math.pi / 30.0
         self.scale_source = f"{vp.source} propulsion.rpm_max"
+        if scenario is not None and wind is not None:
+            raise ValueError("give either a wind or a scenario, not both")
         self.wind_cfg = wind or WindConfig()
-        self._wind = Wind(self.wind_cfg, PHYSICS_DT_US * 1e-6)
-        self._winds = np.empty((self.n_sub, 3))
-        self._winds[:] = self._wind.steady    # stays so when the wind is steady
+        self.scenario = scenario
+        if scenario is None:
+            self._wind = Wind(self.wind_cfg, PHYSICS_DT_US * 1e-6)
+            self._prof = NO_PROFILE
+            self._winds = np.empty((self.n_sub, 3))
+            self._winds[:] = self._wind.steady    # stays so when the wind is steady
+        else:                                 # rows of (mean, uniform) wind, the profile at the bodies
+            self._wind = StreamedWind(scenario, PHYSICS_DT_US * 1e-6)
+            self._prof = self._wind.prof
+            self._winds = np.empty((self.n_sub, 6))
+            self._wind.take_into(self._winds)     # the rows of the first step (its outputs at t_0 too)
+        self._winds_taken = True
+        self._w6 = np.empty(6)
+        self._wind_width = 3 if scenario is None else 6   # the truth log's wind: one, or each body's
         self._zero = np.zeros(6)
 
         self.t0_us = 0
@@ -219,7 +241,8 @@ class Lockstep:
         self._work = np.empty((6, S.N_STATE))
         self._out = np.empty(N_OUT)
         self._aux = np.empty(N_AUX)
-        outputs_into(self.x, self.u_held, self._winds[0], self.p, self._out, self._aux)
+        w0 = step_wind(self.x, self._winds, 0, self._prof, self._w6)
+        outputs_into(self.x, self.u_held, w0, self.p, self._out, self._aux)
 
         # sensors: the suite is sampled inside the compiled step; its frame of t_0 now
         self.sensors = sensors
@@ -249,7 +272,7 @@ class Lockstep:
 
     # --- truth log -----------------------------------------------------------------------
     def truth_row_shapes(self) -> dict:
-        return {"x": (S.N_STATE,), "u_c": (6,), "wind": (self.n_sub, 3)}
+        return {"x": (S.N_STATE,), "u_c": (6,), "wind": (self.n_sub, self._wind_width)}
 
     def _alloc_rows(self, n: int) -> None:
         """A block of n rows (the rows already in the block handed to the sink first)."""
@@ -257,7 +280,7 @@ class Lockstep:
             self.flush_truth()
         self._log_x = np.empty((n, S.N_STATE))
         self._log_u = np.empty((n, 6))
-        self._log_w = np.empty((n, self.n_sub, 3))
+        self._log_w = np.empty((n, self.n_sub, self._wind_width))
 
     def flush_truth(self) -> None:
         """Hand the rows in the block to the sink (at the stop; also done whenever it is full)."""
@@ -279,7 +302,8 @@ class Lockstep:
     def truth(self) -> dict:
         """Arrays of the truth log: t_us (K) int64, x (K, 25) the plant state at each t_k, u_c
         (K, 6) the command held over [t_k, t_k + period] (rad^2/s^2), wind (K, n_sub, 3) the
-        wind of each physics step of it (NED, m/s); t_final_us, x_final (state now)."""
+        wind of each physics step of it (NED, m/s; with a scenario (K, n_sub, 6): the vehicle's
+        wind, then the balloon's, each at its height); t_final_us, x_final (state now)."""
         k = self._rows if self._log else 0
         blocks = {"x": self._log_x, "u_c": self._log_u, "wind": self._log_w}
         rows = {}
@@ -399,18 +423,22 @@ class Lockstep:
         """Hold the accepted command over [t_k, t_k + period] (n_sub RK4 steps), then t_(k+1)."""
         if not self.has_command:
             raise RuntimeError(f"no accepted command for t = {self.t_us} us")
-        if not self._wind.constant:
+        if self.scenario is not None:
+            if not self._winds_taken:
+                self._wind.take_into(self._winds)
+            self._winds_taken = False
+        elif not self._wind.constant:
             for s in range(self.n_sub):
                 self._winds[s] = self._wind.sample()
         k = self._k
         t0 = time.perf_counter()
         if self.sensors is None:
-            advance_into(self.x, self.u_next, self._winds, self.p, PHYSICS_DT_US * 1e-6, self._work,
-                         self._out, self._aux, self._log_x[k], self._log_u[k], self._log_w[k])
+            advance_into(self.x, self.u_next, self._winds, self._prof, self.p, PHYSICS_DT_US * 1e-6, self._work,
+                         self._out, self._aux, self._log_x[k], self._log_u[k], self._log_w[k], self._w6)
         else:
-            advance_sensed_into(self.x, self.u_next, self._winds, self.p, PHYSICS_DT_US * 1e-6, self._work,
-                                self._out, self._aux, self._log_x[k], self._log_u[k], self._log_w[k],
-                                self.t_us, PHYSICS_DT_US, self.sensors.state, self.frame)
+            advance_sensed_into(self.x, self.u_next, self._winds, self._prof, self.p, PHYSICS_DT_US * 1e-6,
+                                self._work, self._out, self._aux, self._log_x[k], self._log_u[k], self._log_w[k],
+                                self._w6, self.t_us, PHYSICS_DT_US, self.sensors.state, self.frame)
         self.time_plant_s += time.perf_counter() - t0
         if self._log:
             self._rows += 1

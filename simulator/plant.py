@@ -1,7 +1,7 @@
 """The 9-DoF multibody plant of paper Sect. 2 as a pure, compiled function of state, input, params.
 
 x (25, simulator/state_layout.py), u_c (6) = commanded omega_c,i^2 [rad^2/s^2] (eq. 1), wind (3)
-in NED [m/s], p = param_layout.pack(VehicleParams). The paper's EoM (8) are written in B with
+in NED [m/s] acting on both bodies, or (6): the vehicle's wind, then the balloon's (docs/wind.md), p = param_layout.pack(VehicleParams). The paper's EoM (8) are written in B with
 Euler angles; we integrate the same Newton-Euler equations with the velocity in I and a
 quaternion (no singularity, Sect. 2.2), and the heights of eqs. (10) and (12) follow from the
 position: h = h_0 - z (flat, non-rotating Mars, as the paper assumes).
@@ -111,7 +111,10 @@ def derivative_into(x, w_cmd, wind, p, out, scratch):
     bfy = -tension * ey
     bfz = -tension * ez - lift
     if p[P.DRAG_ON] != 0.0:
-        ax, ay, az = x[S.VB] - wind[0], x[S.VB + 1] - wind[1], x[S.VB + 2] - wind[2]
+        # the balloon's own wind when the caller gives two (wind[3:6], a scenario's height profile
+        # evaluated at the balloon: docs/wind.md); one wind (3) acts on both bodies, as before
+        wb = 3 if wind.shape[0] >= 6 else 0
+        ax, ay, az = x[S.VB] - wind[wb], x[S.VB + 1] - wind[wb + 1], x[S.VB + 2] - wind[wb + 2]
         q_dyn = 0.5 * rhoq * p[P.B_SREF] * p[P.B_CD] * math.sqrt(ax * ax + ay * ay + az * az)
         bfx += q_dyn * ax
         bfy += q_dyn * ay

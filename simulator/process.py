@@ -35,6 +35,7 @@ from .sensors.suite import DEFAULT_DIR as DEFAULT_SENSOR_DIR
 from .sensors.suite import DEFAULT_SEED as DEFAULT_SENSOR_SEED
 from .sensors.suite import SensorSuite, SensorSuiteError
 from .truth_log import SpoolSink
+from .scenario import Scenario, load_scenario
 from .wind import WindConfig
 
 EXIT_OK = 0
@@ -71,6 +72,20 @@ def _wind_triplet(text: str) -> tuple[float, float, float]:
     return vals
 
 
+def wind_options(args) -> tuple[WindConfig | None, Scenario | None]:
+    """--wind/--turbulence/--seed as a WindConfig, or --scenario FILE (with --seed as its
+    turbulence seed) as a Scenario; ValueError (ScenarioError) naming the file and key."""
+    if args.scenario is None:
+        seed = 0 if args.seed is None else args.seed
+        return WindConfig(steady_ned_m_s=tuple(args.wind), turbulence=args.turbulence, seed=seed), None
+    if args.turbulence or any(args.wind):
+        raise ValueError("--scenario replaces --wind and --turbulence: give one or the other")
+    sc = load_scenario(args.scenario)
+    if args.seed is not None:
+        sc = sc.with_overrides({"turbulence.seed": args.seed})
+    return None, sc
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         prog="vamex-sim",
@@ -97,7 +112,11 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--wind", type=_wind_triplet, default=(0.0, 0.0, 0.0), metavar="N,E,D",
                     help="steady wind in NED, m/s (default 0,0,0)")
     ap.add_argument("--turbulence", action="store_true", help="add Dryden turbulence (simulator/wind.py)")
-    ap.add_argument("--seed", type=int, default=0, help="seed of the turbulence (default 0)")
+    ap.add_argument("--seed", type=int, default=None,
+                    help="seed of the turbulence (default 0; with --scenario: overrides turbulence.seed)")
+    ap.add_argument("--scenario", metavar="FILE", default=None,
+                    help="wind scenario file (scenarios/*.toml: profile, turbulence, gusts, slope winds, dust; "
+                         "docs/wind.md), instead of --wind/--turbulence")
     ap.add_argument("--sensors", choices=("on", "off"), default="on",
                     help="sensor messages before every state (HIL_SENSOR, DISTANCE_SENSOR, HIL_OPTICAL_FLOW, "
                          "BEACON_RANGES, ROPE_SENSOR, then SENSOR_STEP listing them; docs/processes.md); off = none "
@@ -144,14 +163,14 @@ def _check_args(ap: argparse.ArgumentParser, args) -> int:
 def warm_up(ls: Lockstep) -> None:
     """Load (or compile) the compiled step before the handshake, so the first exchange is fast."""
     x = ls.x.copy()
-    rows = np.empty((S.N_STATE,)), np.empty(6), np.empty((ls.n_sub, 3))
-    advance_into(x, ls.u_held, ls._winds, ls.p, 1e-3, np.empty((6, S.N_STATE)), np.empty_like(ls._out),
-                 np.empty_like(ls._aux), *rows)
+    rows = np.empty((S.N_STATE,)), np.empty(6), np.empty(ls._log_w.shape[1:])
+    advance_into(x, ls.u_held, ls._winds.copy(), ls._prof, ls.p, 1e-3, np.empty((6, S.N_STATE)),
+                 np.empty_like(ls._out), np.empty_like(ls._aux), *rows, np.empty(6))
     if ls.sensors is not None:        # on a throw-away suite: the run's streams stay untouched
         spare = SensorSuite(ls.p, ls.sensors.seed, paths=ls.sensors.files)
-        advance_sensed_into(ls.x.copy(), ls.u_held, ls._winds, ls.p, 1e-3, np.empty((6, S.N_STATE)),
-                            np.empty_like(ls._out), np.empty_like(ls._aux), *rows, 0, 1000, spare.state,
-                            spare.frame)
+        advance_sensed_into(ls.x.copy(), ls.u_held, ls._winds.copy(), ls._prof, ls.p, 1e-3,
+                            np.empty((6, S.N_STATE)), np.empty_like(ls._out), np.empty_like(ls._aux), *rows,
+                            np.empty(6), 0, 1000, spare.state, spare.frame)
 
 
 class Shell:
@@ -441,9 +460,10 @@ def main(argv=None) -> int:
     url = args.connect or default_url(n)
     try:
         vp = load_vehicle(args.vehicle)
-        wind = WindConfig(steady_ned_m_s=tuple(args.wind), turbulence=args.turbulence, seed=args.seed)
+        wind, scenario = wind_options(args)
         p = plant.pack(vp)
-        sensors = (SensorSuite(p, args.sensor_seed, directory=args.sensor_dir)
+        dust = {} if scenario is None or scenario.dust is None else scenario.dust.sensor_overrides()
+        sensors = (SensorSuite(p, args.sensor_seed, directory=args.sensor_dir, overrides=dust)
                    if args.sensors == "on" else None)
     except (ParameterError, SensorSuiteError, ValueError) as exc:
         _prog_error(str(exc))
@@ -453,7 +473,7 @@ def main(argv=None) -> int:
     # created before the run so that a target that cannot be written is a usage error now
     sink = SpoolSink(args.truth_log) if args.truth_log is not None else None
     try:
-        ls = Lockstep(vp, vehicle_id=n, period_us=period_us, wind=wind, end_time_us=end_us,
+        ls = Lockstep(vp, vehicle_id=n, period_us=period_us, wind=wind, scenario=scenario, end_time_us=end_us,
                       log=sink is not None, sink=sink, p=p, sensors=sensors)
     except ValueError as exc:         # a sensor setting the exchange period cannot run with
         _prog_error(str(exc))

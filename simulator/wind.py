@@ -1,4 +1,6 @@
-"""Wind: a steady NED wind plus optional Dryden turbulence (MIL-F-8785C forms).
+"""Wind of the command-line options (vamex-sim --wind/--turbulence, RunConfig.wind): a steady
+NED wind plus optional Dryden turbulence (MIL-F-8785C forms). The scenario files (scenarios/,
+simulator/scenario.py, docs/wind.md) are the richer way: profiles, von Karman, gusts, slope winds.
 
 The plant stays a pure function of (x, u_c, wind, p): the wind here is computed once per physics
 step and held over it like the actuator command. The turbulence is a seeded, discrete-time
@@ -12,6 +14,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+
+from .turbulence import discretise, dryden_channel
 
 
 @dataclass(frozen=True)
@@ -34,20 +38,6 @@ class WindConfig:
             raise ValueError("wind length_m and reference_airspeed_m_s must be > 0")
 
 
-def _discretise(a: np.ndarray, b: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """Exact zero-order-hold discretisation of x' = a x + b w (matrix exponential by series)."""
-    n = a.shape[0]
-    m = np.zeros((n + 1, n + 1))
-    m[:n, :n] = a * dt
-    m[:n, n:] = b.reshape(n, 1) * dt
-    e = np.eye(n + 1)
-    term = np.eye(n + 1)
-    for k in range(1, 30):
-        term = term @ m / k
-        e = e + term
-    return e[:n, :n], e[:n, n]
-
-
 class DrydenTurbulence:
     """Three independent Dryden gust channels (u: first order, v and w: second order)."""
 
@@ -57,20 +47,8 @@ class DrydenTurbulence:
         V = cfg.reference_airspeed_m_s
         self.channels = []
         for axis in range(3):
-            sigma, L = cfg.sigma_m_s[axis], cfg.length_m[axis]
-            tau = L / V
-            if axis == 0:
-                # H(s) = sigma sqrt(2 tau) / (1 + tau s)  (white noise of unit PSD)
-                a = np.array([[-1.0 / tau]])
-                b = np.array([1.0 / tau])
-                c = np.array([sigma * math.sqrt(2.0 * tau)])
-            else:
-                # H(s) = sigma sqrt(tau) (1 + sqrt(3) tau s) / (1 + tau s)^2
-                a = np.array([[0.0, 1.0], [-1.0 / tau**2, -2.0 / tau]])
-                b = np.array([0.0, 1.0 / tau**2])
-                k = sigma * math.sqrt(tau)
-                c = np.array([k, k * math.sqrt(3.0) * tau])
-            ad, bd = _discretise(a, b, dt)
+            a, b, c = dryden_channel(axis, cfg.sigma_m_s[axis], cfg.length_m[axis] / V)
+            ad, bd = discretise(a, b, dt)
             self.channels.append([ad, bd, c, np.zeros(a.shape[0])])
 
     def sample(self) -> np.ndarray:

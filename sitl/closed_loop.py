@@ -28,7 +28,9 @@ from simulator import plant
 from simulator import state_layout as S
 from simulator.rope import rope_tension
 from simulator.params import DEFAULT_VEHICLE, VehicleParams, load_vehicle
+from simulator.scenario import Scenario, load_scenario
 from simulator.wind import Wind, WindConfig
+from simulator.wind_field import NO_PROFILE, ScenarioWind, hold_into, step_wind
 from simulator.sensors.suite import SensorSuite, sensors_close_step, sensors_physics_step
 from flightsw.navigation.navigator import Navigator, navigator_step_into
 from flightsw.navigation import layout as NL
@@ -53,7 +55,9 @@ class RunConfig:
     mission: Path = DIGITAL8
     vehicle: Path = DEFAULT_VEHICLE
     controller_overrides: dict = field(default_factory=dict)   # Options fields, e.g. thrust_saturation
-    wind: WindConfig | None = None
+    wind: WindConfig | None = None              # the command-line wind (vamex-sim --wind/--turbulence)
+    scenario: Scenario | str | Path | None = None   # a wind scenario (simulator/scenario.py), or its file;
+                                                 # not together with wind
     trajectory_limits: TrajectoryLimits | None = None   # None: vehicles/autopilot.toml [trajectory]
     autopilot: Path = DEFAULT_AUTOPILOT          # flight-software settings (vamex-fsw --config)
     yaw_rate_cmd_rad_s: float = 0.0              # pilot yaw-rate command omega_z,c (eq. 95)
@@ -121,17 +125,18 @@ def _plant_log_into(x, p_plant, row):
 
 
 @njit(cache=True, error_model="numpy")
-def fly(x, p_plant, xc, p_ctrl, meas, r_c, yaw_rate_c, winds, n_sub, dt_phys, dt_ctrl, w2_ctrl, w2_plant,
+def fly(x, p_plant, xc, p_ctrl, meas, r_c, yaw_rate_c, winds, prof, n_sub, dt_phys, dt_ctrl, w2_ctrl, w2_plant,
         u, sig, controls, k0, log_every, plant_log, ctrl_log):
     """len(r_c) exchanges of the lockstep, in one compiled call: per exchange the measurement at
     t_k, the flight software's command step (flightsw.autopilot.command_step_into: controller,
     normalised float32 rotor commands), then those commands held over n_sub physics steps, as
     vamex-sim applies them (omega_c^2 = controls * omega_max^2 of the vehicle file). winds:
-    (1, 3) constant or (len(r_c) * n_sub, 3) per substep. Rows are logged at the exchanges k0 + k
+    (1, 3) constant or (len(r_c) * n_sub, 3) per substep; with a scenario (prof not empty) rows of
+    (mean, uniform) winds, 6 wide, evaluated at each body's height (simulator/wind_field.py). Rows are logged at the exchanges k0 + k
     that are multiples of log_every. Returns the number of non-finite outputs (command held)."""
     u_plant = np.empty(6)
     work = np.empty((6, S.N_STATE))
-    constant_wind = winds.shape[0] == 1
+    w6 = np.empty(6)
     bad = 0
     for k in range(r_c.shape[0]):
         measurement_into(x, meas)
@@ -145,11 +150,7 @@ def fly(x, p_plant, xc, p_ctrl, meas, r_c, yaw_rate_c, winds, n_sub, dt_phys, dt
                 ctrl_log[row, :] = sig
         for i in range(6):
             u_plant[i] = controls[i] * w2_plant
-        if constant_wind:
-            plant.rk4_steps_into(x, u_plant, winds[0], p_plant, dt_phys, n_sub, work)
-        else:
-            for s in range(n_sub):
-                plant.rk4_steps_into(x, u_plant, winds[k * n_sub + s], p_plant, dt_phys, 1, work)
+        hold_into(x, u_plant, winds, k * n_sub, n_sub, prof, p_plant, dt_phys, work, w6)
     return bad
 
 
@@ -179,7 +180,7 @@ def _nav_log_into(est, P, Pb, stat, row):
 
 
 @njit(cache=True, error_model="numpy")
-def fly_sensed(x, p_plant, xc, p_ctrl, meas, truth, r_c, yaw_rate_c, winds, n_sub, dt_phys, dt_ctrl, w2_ctrl,
+def fly_sensed(x, p_plant, xc, p_ctrl, meas, truth, r_c, yaw_rate_c, winds, prof, n_sub, dt_phys, dt_ctrl, w2_ctrl,
                w2_plant, u, sig, controls, k0, log_every, plant_log, ctrl_log, nav_log, t0_us, sst, frame,
                xn, P, W, p_nav, xb, Pb, p_bal, var_floors, stat, stat_bal, f_body, est, from_truth, fault_seen,
                frame_log):
@@ -192,7 +193,7 @@ def fly_sensed(x, p_plant, xc, p_ctrl, meas, truth, r_c, yaw_rate_c, winds, n_su
     outputs, exchanges flown)."""
     u_plant = np.empty(6)
     work = np.empty((6, S.N_STATE))
-    constant_wind = winds.shape[0] == 1
+    w6 = np.empty(6)
     bad = 0
     per_us = int(round(dt_ctrl * 1e6))
     phys_us = int(round(dt_phys * 1e6))
@@ -219,12 +220,43 @@ def fly_sensed(x, p_plant, xc, p_ctrl, meas, truth, r_c, yaw_rate_c, winds, n_su
         for i in range(6):
             u_plant[i] = controls[i] * w2_plant
         for s in range(n_sub):
-            w = winds[0] if constant_wind else winds[k * n_sub + s]
+            w = step_wind(x, winds, k * n_sub + s, prof, w6)
             plant.rk4_steps_into(x, u_plant, w, p_plant, dt_phys, 1, work)
             sensors_physics_step(x, u_plant, w, p_plant, t_us + (s + 1) * phys_us, sst)
         if fault != fault_seen:              # a fault rose or cleared: the autopilot reports it
             return bad, k + 1
     return bad, n
+
+
+def run_scenario(cfg: RunConfig) -> Scenario | None:
+    """cfg.scenario as a Scenario (a file name is loaded); refuses it beside cfg.wind."""
+    sc = cfg.scenario
+    if sc is None:
+        return None
+    if cfg.wind is not None:
+        raise ValueError("RunConfig: give either wind or scenario, not both")
+    return sc if isinstance(sc, Scenario) else load_scenario(sc)
+
+
+def flight_winds(cfg: RunConfig, n_phys: int) -> tuple[np.ndarray, np.ndarray]:
+    """(winds, prof) of a flight of n_phys physics steps for fly / fly_sensed: cfg.wind's
+    (n, 3) winds and no profile, or cfg.scenario's (n, 6) rows and its profile (one row if
+    constant; simulator/wind_field.py)."""
+    sc = run_scenario(cfg)
+    dt = PHYSICS_DT_US * 1e-6
+    if sc is not None:
+        field = ScenarioWind(sc, dt)
+        return field.rows(n_phys), field.prof
+    wind = Wind(cfg.wind, dt)
+    if wind.constant:
+        return wind.sample().reshape(1, 3).copy(), NO_PROFILE
+    return np.array([wind.sample() for _ in range(n_phys)]), NO_PROFILE
+
+
+def sensor_overrides(cfg: RunConfig) -> dict:
+    """What the scenario's dust does to the sensors: {sensor: {parameter: value}}."""
+    sc = run_scenario(cfg)
+    return {} if sc is None or sc.dust is None else sc.dust.sensor_overrides()
 
 
 def controller_params(cfg: RunConfig, base: ControllerParams | None = None) -> ControllerParams:
@@ -274,11 +306,7 @@ def run(cfg: RunConfig, vp: VehicleParams | None = None, cp: ControllerParams | 
                    mission=load_mission(Path(cfg.mission)))
     ap.yaw_rate_c = float(cfg.yaw_rate_cmd_rad_s)
     n_steps = int(round(cfg.t_end_s * 1e6 / dt_ctrl_us)) + 1
-    wind = Wind(cfg.wind, PHYSICS_DT_US * 1e-6)
-    if wind.constant:
-        winds = wind.sample().reshape(1, 3).copy()
-    else:
-        winds = np.array([wind.sample() for _ in range(n_steps * n_sub)])
+    winds, prof = flight_winds(cfg, n_steps * n_sub)
     log_every = max(1, int(round(cfg.control_rate_hz / cfg.log_rate_hz)))
     n_rows = (n_steps + log_every - 1) // log_every
     plant_log = np.zeros((n_rows, N_PLANT_LOG))
@@ -288,12 +316,13 @@ def run(cfg: RunConfig, vp: VehicleParams | None = None, cp: ControllerParams | 
     meas = ap.meas
     u_plant = np.empty(6)
     work = np.empty((6, S.N_STATE))
+    w6 = np.empty(6)
     k = 0
 
     def fly_chunk(r_c, v_chunk, dt_s, controls):
-        w = winds if wind.constant else winds[k * n_sub:(k + r_c.shape[0]) * n_sub]
+        w = winds if winds.shape[0] == 1 else winds[k * n_sub:(k + r_c.shape[0]) * n_sub]
         v_c[k:k + r_c.shape[0]] = v_chunk
-        return fly(x, p_plant, ap.x, ap.p, meas, r_c, ap.yaw_rate_c, w, n_sub, PHYSICS_DT_US * 1e-6, dt_s,
+        return fly(x, p_plant, ap.x, ap.p, meas, r_c, ap.yaw_rate_c, w, prof, n_sub, PHYSICS_DT_US * 1e-6, dt_s,
                    ap.w2, w2_plant, ap.u, ap.sig, controls, k, log_every, plant_log, ctrl_log)
 
     while k < n_steps:
@@ -308,10 +337,7 @@ def run(cfg: RunConfig, vp: VehicleParams | None = None, cp: ControllerParams | 
             c = ap.controls
             for i in range(6):
                 u_plant[i] = c[i] * w2_plant
-            w = winds[0] if wind.constant else None
-            for s_ in range(n_sub):
-                plant.rk4_steps_into(x, u_plant, w if w is not None else winds[k * n_sub + s_],
-                                     p_plant, PHYSICS_DT_US * 1e-6, 1, work)
+            hold_into(x, u_plant, winds, k * n_sub, n_sub, prof, p_plant, PHYSICS_DT_US * 1e-6, work, w6)
             n = 1
         k += n
         if progress is not None:
@@ -396,15 +422,12 @@ def run_sensed(cfg: RunConfig, vp: VehicleParams | None = None, cp: ControllerPa
     ap = Autopilot(cp, ap_cfg, limits, rate_hz=cfg.control_rate_hz, autostart=True,
                    mission=load_mission(Path(cfg.mission)), navigator=nav)
     ap.yaw_rate_c = float(cfg.yaw_rate_cmd_rad_s)
-    suite = SensorSuite(p_plant, seed=cfg.sensor_seed, paths=cfg.sensor_paths, disable=cfg.sensor_disable)
+    suite = SensorSuite(p_plant, seed=cfg.sensor_seed, paths=cfg.sensor_paths, disable=cfg.sensor_disable,
+                        overrides=sensor_overrides(cfg))
     sst, frame = suite.state, suite.frame
     n_flight = int(round(cfg.t_end_s * 1e6 / dt_ctrl_us)) + 1
     n_max = n_flight + int(round(cfg.max_align_wait_s * 1e6 / dt_ctrl_us))
-    wind = Wind(cfg.wind, dt_phys)
-    if wind.constant:
-        winds = wind.sample().reshape(1, 3).copy()
-    else:
-        winds = np.array([wind.sample() for _ in range(n_max * n_sub)])
+    winds, prof = flight_winds(cfg, n_max * n_sub)
     log_every = max(1, int(round(cfg.control_rate_hz / cfg.log_rate_hz)))
     n_rows = (n_max + log_every - 1) // log_every
     plant_log = np.zeros((n_rows, N_PLANT_LOG))
@@ -416,6 +439,7 @@ def run_sensed(cfg: RunConfig, vp: VehicleParams | None = None, cp: ControllerPa
     truth = np.zeros(C.N_MEAS)
     u_plant = np.empty(6)
     work = np.empty((6, S.N_STATE))
+    w6 = np.empty(6)
     from_truth = truth_mask(cfg.navigation, cfg.truth_groups)
     if cfg.truth_groups and cfg.navigation != "estimator":
         raise ValueError("truth_groups is a study of flights on the estimator")
@@ -427,9 +451,9 @@ def run_sensed(cfg: RunConfig, vp: VehicleParams | None = None, cp: ControllerPa
     n_steps = n_max                        # until it arms; then t_end_s from arming
 
     def fly_chunk(r_c, v_chunk, dt_s, controls):
-        w = winds if wind.constant else winds[k * n_sub:(k + r_c.shape[0]) * n_sub]
+        w = winds if winds.shape[0] == 1 else winds[k * n_sub:(k + r_c.shape[0]) * n_sub]
         v_c[k:k + r_c.shape[0]] = v_chunk
-        return fly_sensed(x, p_plant, ap.x, ap.p, meas, truth, r_c, ap.yaw_rate_c, w, n_sub, dt_phys, dt_s,
+        return fly_sensed(x, p_plant, ap.x, ap.p, meas, truth, r_c, ap.yaw_rate_c, w, prof, n_sub, dt_phys, dt_s,
                           ap.w2, w2_plant, ap.u, ap.sig, controls, k, log_every, plant_log, ctrl_log, nav_log,
                           k * dt_ctrl_us, sst, frame, *nav.arrays(), nav.meas, from_truth, ap._nav_fault_seen,
                           frame_log)
@@ -454,7 +478,7 @@ def run_sensed(cfg: RunConfig, vp: VehicleParams | None = None, cp: ControllerPa
             for i in range(6):
                 u_plant[i] = c[i] * w2_plant
             for s_ in range(n_sub):
-                w = winds[0] if wind.constant else winds[k * n_sub + s_]
+                w = step_wind(x, winds, k * n_sub + s_, prof, w6)
                 plant.rk4_steps_into(x, u_plant, w, p_plant, dt_phys, 1, work)
                 sensors_physics_step(x, u_plant, w, p_plant, t_us + (s_ + 1) * PHYSICS_DT_US, sst)
             n = 1

@@ -45,6 +45,7 @@ def warm_loop() -> None:
     """The in-process flights (vamex-results, vamex-sitl's reference): one short one of each kind."""
     from sitl.closed_loop import RunConfig, run, run_sensed
     run(RunConfig(t_end_s=0.05, control_rate_hz=250.0))
+    run(RunConfig(t_end_s=0.05, control_rate_hz=250.0, scenario="melas_gusty"))   # profile, turbulence filter
     # through alignment (5 s) and arming: a flight that never arms leaves the armed path cold
     run_sensed(RunConfig(t_end_s=0.5, control_rate_hz=250.0, navigation="estimator"))
     run_sensed(RunConfig(t_end_s=0.5, control_rate_hz=250.0, navigation="truth", sensors=True))

@@ -59,6 +59,7 @@ _covers("test_sim_process.py::test_speed_two_paces_simulated_time_at_twice_the_w
 _covers("test_sim_lockstep_sensors.py::test_sensors_off_seed_and_directory", "vamex-sim",
         "--sensors --sensor-seed --sensor-dir")
 _covers("test_sim_process.py::test_no_flight_software_is_a_clear_error", "vamex-sim", "--wait")
+_covers("test_sitl_scenario.py::test_vamex_sim_flies_a_scenario_file_and_refuses_a_bad_one", "vamex-sim", "--scenario")
 _covers("test_sim_process.py::test_dropped_answer_is_resent_and_the_trajectory_is_unchanged", "vamex-sim", "--resend")
 _covers("test_sim_process.py::test_flight_software_that_stops_answering_is_detected", "vamex-sim", "--peer-timeout")
 _covers(f"{HERE}::test_sim_and_fsw_flags_in_one_flight", "vamex-fsw",

@@ -34,7 +34,7 @@ Rules (docs/processes.md, "Sensor messages", says what of this depends on the co
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields, replace
 from pathlib import Path
 
 import numpy as np
@@ -279,15 +279,17 @@ class SensorSuite:
       directory: where the six files are (default vehicles/sensors/); paths: {name: file} overrides.
       enabled=False: the whole suite off (frames with nothing valid, no random number drawn);
       disable: names of SENSORS switched off on top of the files' own `enabled`.
+      overrides: {name: {parameter field: value}} on top of the files (a wind scenario's dust,
+      simulator/scenario.py): the loaded parameters with those fields replaced.
     Attributes: state (tuple for the compiled functions), frame (float64[N_FRAME] work frame),
     enabled ({name: bool}), beacon_ids, altimeter_wire, imu_period_us, seed, files.
     """
 
     def __init__(self, p_plant: np.ndarray, seed: int = DEFAULT_SEED, directory: str | Path | None = None,
-                 paths: dict | None = None, enabled: bool = True, disable=()) -> None:
+                 paths: dict | None = None, enabled: bool = True, disable=(), overrides: dict | None = None) -> None:
         if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2 ** 63:
             raise SensorSuiteError(f"sensor seed {seed!r} must be an integer in 0..2^63-1")
-        unknown = set(disable) - set(SENSORS) | set(paths or {}) - set(SENSORS)
+        unknown = set(disable) - set(SENSORS) | set(paths or {}) - set(SENSORS) | set(overrides or {}) - set(SENSORS)
         if unknown:
             raise SensorSuiteError(f"unknown sensors {sorted(unknown)}; known: {', '.join(SENSORS)}")
         base = Path(directory) if directory is not None else DEFAULT_DIR
@@ -295,6 +297,12 @@ class SensorSuite:
         self.seed = seed
         self.p_plant = p_plant
         prm = {n: _load(n, self.files[n]) for n in SENSORS}
+        for n, changes in (overrides or {}).items():
+            known = {f.name for f in fields(prm[n])}
+            bad = set(changes) - known
+            if bad:
+                raise SensorSuiteError(f"{n} overrides: unknown parameters {sorted(bad)}")
+            prm[n] = replace(prm[n], **changes)
         on = {n: bool(enabled) and prm[n].enabled and n not in disable for n in SENSORS}
         self.enabled = on
 
