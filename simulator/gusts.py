@@ -40,6 +40,13 @@ def gust_velocity(t_s: np.ndarray, gusts, airspeed_m_s: float) -> np.ndarray:
     t_s = np.asarray(t_s, dtype=float)
     out = np.zeros((t_s.shape[0], 3))
     for g in gusts:
-        shape = one_minus_cosine(airspeed_m_s * (t_s - g.start_s), g.length_m, g.hold_m)
-        out += (g.amplitude_m_s * shape)[:, None] * unit_vector(g.direction_deg, g.elevation_deg)
+        vec = g.amplitude_m_s * unit_vector(g.direction_deg, g.elevation_deg)
+        # only the samples the gust covers (t_s ascending): a flight is long, a gust short
+        ramp_end = g.start_s + g.length_m / airspeed_m_s
+        end = ramp_end if math.isinf(g.hold_m) else g.start_s + (2 * g.length_m + g.hold_m) / airspeed_m_s
+        i0, i1 = np.searchsorted(t_s, [g.start_s, end], side="right")
+        x = airspeed_m_s * (t_s[i0:i1] - g.start_s)
+        out[i0:i1] += one_minus_cosine(x, g.length_m, g.hold_m)[:, None] * vec
+        if math.isinf(g.hold_m):
+            out[i1:] += vec                 # the step gust stays at v_m
     return out

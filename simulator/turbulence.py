@@ -104,17 +104,19 @@ def stationary_covariance(ad: np.ndarray, bd: np.ndarray, dt: float) -> np.ndarr
 
 
 @njit(cache=True, error_model="numpy")
-def filter_block(ad, bd, c, s, noise, out):
-    """out[k] = c . s_k, s_(k+1) = ad s_k + bd noise[k]; s is carried in place between blocks."""
+def filter_block(ad, bd, c, s, noise, col, scale, out):
+    """out[k, col] = c . s_k, s_(k+1) = ad s_k + bd scale noise[k, col]; s is carried in place
+    between blocks (noise and out are (n, 3), one column per channel)."""
     n = s.shape[0]
     tmp = np.empty(n)
     for k in range(noise.shape[0]):
         y = 0.0
         for i in range(n):
             y += c[i] * s[i]
-        out[k] = y
+        out[k, col] = y
+        w = scale * noise[k, col]
         for i in range(n):
-            acc = bd[i] * noise[k]
+            acc = bd[i] * w
             for j in range(n):
                 acc += ad[i, j] * s[j]
             tmp[i] = acc
@@ -146,8 +148,8 @@ class TurbulenceFilter:
 
     def block(self, n: int) -> np.ndarray:
         # drawn step-major, (n, 3): the stream does not depend on how it is cut into blocks
-        noise = np.ascontiguousarray(self.rng.standard_normal((n, 3)).T) / math.sqrt(self.dt)
-        out = np.empty((3, n))
+        noise = self.rng.standard_normal((n, 3))
+        out = np.empty((n, 3))
         for axis, (ad, bd, c, s) in enumerate(self.channels):
-            filter_block(ad, bd, c, s, noise[axis], out[axis])
-        return out.T
+            filter_block(ad, bd, c, s, noise, axis, 1.0 / math.sqrt(self.dt), out)
+        return out

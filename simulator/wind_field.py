@@ -112,7 +112,10 @@ class ScenarioWind:
         rows = np.zeros((n, 6))
         rows[:, 0:3] = self._mean(t)
         if self.turb is not None:
-            rows[:, 3:6] = self.turb.block(n) @ self.turb_axes
+            uvw = self.turb.block(n)
+            for j in range(3):             # uvw @ turb_axes by columns (a BLAS call costs more here)
+                a = self.turb_axes[:, j]
+                rows[:, 3 + j] = uvw[:, 0] * a[0] + uvw[:, 1] * a[1] + uvw[:, 2] * a[2]
         if self.scenario.gusts:
             rows[:, 3:6] += gust_velocity(t, self.scenario.gusts, self.airspeed_m_s)
         self.i += n

@@ -40,6 +40,11 @@ def test_gust_in_time_through_the_reference_airspeed():
     mag = 4.0 * np.array([0.0, 0.0, 0.5, 1.0, 0.0, 0.0])
     c30, s30 = math.cos(math.radians(30)), math.sin(math.radians(30))
     np.testing.assert_allclose(v, mag[:, None] * [0.0, c30, -s30], atol=1e-12)   # east, upwards
+    tt = np.arange(0.0, 30.0, 0.01)                           # held and step gusts, sample for sample
+    for hold in (12.0, math.inf):
+        h = Gust(amplitude_m_s=2.0, length_m=30.0, start_s=2.0, direction_deg=0.0, hold_m=hold)
+        np.testing.assert_allclose(gust_velocity(tt, [h], 5.0)[:, 0],
+                                   2.0 * one_minus_cosine(5.0 * (tt - 2.0), 30.0, hold), atol=1e-12)
 
 
 def test_log_and_power_profiles_at_chosen_heights():

@@ -9,7 +9,7 @@ from simulator.scenario import SCENARIO_DIR, Scenario, load_scenario
 from simulator.wind import WindConfig
 from simulator.wind_field import ScenarioWind
 from simulator.wind_profile import profile_factor
-from sitl.closed_loop import ROOT, RunConfig, run
+from sitl.closed_loop import ROOT, RunConfig, run, run_sensed
 from tests.test_sim_process import answer_with, fly, reference_frac
 
 HOVER = ROOT / "missions" / "hover_15m.plan"
@@ -84,3 +84,27 @@ def test_vamex_sim_flies_a_scenario_file_and_refuses_a_bad_one(tmp_path):
     r = fly(tmp_path, answer_with(reference_frac), "--scenario", str(sc_path), "--wind", "1,0,0", end_time=0.2,
             transport="udp", timeout_s=20.0)
     assert r.rc == 2 and "--scenario replaces --wind" in r.stderr
+
+
+def test_dust_degrades_the_altimeter_and_the_flow_camera():
+    """A [dust] section reaches the sensor models (SensorSuite overrides): more altimeter
+    dropouts, fewer camera features at height; no wind, so the truth flights are the same."""
+    from protocol import sensor_frame as F
+    from simulator.sensors.suite import SensorSuite, SensorSuiteError
+    dusty = Scenario.from_dict({"name": "dust only", "dust": {
+        "altimeter_dropout_probability": 0.3, "flow_full_quality_height_m": 2.0}})
+    frames = {}
+    for name, sc in (("clear", None), ("dusty", dusty)):
+        fl = np.zeros((2500, F.N_FRAME))                   # 10 s of 250 Hz frames
+        log = run_sensed(RunConfig(mission=HOVER, t_end_s=6.0, control_rate_hz=250.0, sensors=True,
+                                   scenario=sc, log_rate_hz=10.0), frame_log=fl)
+        frames[name] = (fl, log)
+    (clear, lc), (dust, ld) = frames["clear"], frames["dusty"]
+    np.testing.assert_array_equal(lc["r"], ld["r"])          # the truth flights agree
+    alt_clear = clear[:, F.F_ALT_VALID].sum()
+    alt_dust = dust[:, F.F_ALT_VALID].sum()
+    assert alt_dust < 0.85 * alt_clear                        # ~30 % of the samples dropped
+    q = lambda fl: fl[fl[:, F.F_FLOW_VALID] == 1, F.F_FLOW_QUALITY].mean()   # noqa: E731
+    assert q(dust) < q(clear)
+    with pytest.raises(SensorSuiteError, match="unknown parameters"):
+        SensorSuite(np.zeros(1), overrides={"altimeter": {"range_max": 3.0}})
