@@ -132,8 +132,8 @@ def fly(x, p_plant, xc, p_ctrl, meas, r_c, yaw_rate_c, winds, prof, n_sub, dt_ph
     normalised float32 rotor commands), then those commands held over n_sub physics steps, as
     vamex-sim applies them (omega_c^2 = controls * omega_max^2 of the vehicle file). winds:
     (1, 3) constant or (len(r_c) * n_sub, 3) per substep; with a scenario (prof not empty) rows of
-    (mean, uniform) winds, 6 wide, evaluated at each body's height (simulator/wind_field.py). Rows are logged at the exchanges k0 + k
-    that are multiples of log_every. Returns the number of non-finite outputs (command held)."""
+    (mean, uniform) winds, 6 wide, evaluated at each body's height (simulator/wind_field.py).
+    Rows are logged at the exchanges k0 + k that are multiples of log_every. Returns the number of non-finite outputs (command held)."""
     u_plant = np.empty(6)
     work = np.empty((6, S.N_STATE))
     w6 = np.empty(6)
