@@ -194,7 +194,7 @@ def _value(raw, f, key: str, where: str):
     if isinstance(raw, bool) or not isinstance(raw, numbers.Real):
         raise ScenarioError(f"{where}{key} = {raw!r} must be a number")
     if typ is int:
-        if isinstance(raw, float) and not (math.isfinite(raw) and raw == int(raw)):
+        if not isinstance(raw, numbers.Integral) and not (math.isfinite(raw) and float(raw).is_integer()):
             raise ScenarioError(f"{where}{key} = {raw!r} must be an integer")
         v = int(raw)
         if not meta["lo"] <= v <= meta["hi"]:
