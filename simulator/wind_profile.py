@@ -1,7 +1,7 @@
 """The mean wind's vertical profile above the canyon floor (one job: the factor U(h) / U(h_ref)).
 
 Compiled, because it is evaluated at each body's own height on every physics step inside the
-loops (the balloon flies ~15-20 m above the hexrotor on its rope). Height h = -z (NED, the
+loops (the balloon flies above the hexrotor on its rope: ~5 m at a hover, ~20 m at take-off). Height h = -z (NED, the
 floor at z = 0, as the plant's ground contact). Forms (docs/wind.md):
   uniform: f = 1
   log:     f = ln(h / z0) / ln(h_ref / z0) for h > z0, else 0   (neutral surface layer, z0 roughness)

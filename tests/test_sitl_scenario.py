@@ -50,14 +50,16 @@ def test_a_scenario_file_by_name_and_the_calm_scenario_fly_as_no_wind(calm):
 
 
 def test_the_balloon_feels_the_stronger_wind_aloft(calm):
-    """A steady westward wind with a log profile, against the same wind uniform at its 10 m
-    value: the balloon (~20 m above the vehicle) hangs further downwind under the profile."""
-    base = {"name": "w", "steady": {"speed_m_s": 4.0, "direction_deg": 270.0, "reference_height_m": 10.0}}
-    uniform = hover(Scenario.from_dict(base))
-    log = hover(Scenario.from_dict({**base, "steady": {**base["steady"], "profile": "log"}}))
+    """A steady westward wind with a log profile (4 m/s at 10 m), against a uniform wind of the
+    profile's speed at the vehicle's 15 m: the vehicle feels the same wind in both, the balloon
+    (~5 m higher) more under the profile, and hangs further downwind."""
+    u_15 = 4.0 * math.log(15.0 / 0.01) / math.log(10.0 / 0.01)
+    uniform = hover(Scenario.from_dict({"steady": {"speed_m_s": u_15, "direction_deg": 270.0}}))
+    log = hover(Scenario.from_dict({"steady": {"speed_m_s": 4.0, "direction_deg": 270.0, "profile": "log"}}))
     end = slice(-20, None)
     offset = lambda lg: (lg["r_balloon"] - lg["r"])[end, 1].mean()     # noqa: E731  east of the vehicle
-    assert offset(uniform) < -0.1 and offset(log) < offset(uniform)
+    assert -15.0 < offset(uniform) < -1.0                                 # the balloon hangs downwind (west)
+    assert offset(log) < offset(uniform) - 0.05
 
 
 def test_vamex_sim_flies_a_scenario_file_and_refuses_a_bad_one(tmp_path):
