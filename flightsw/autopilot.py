@@ -500,7 +500,7 @@ class Autopilot:
         elif mode == Mode.MISSION and gen.complete and not gen.landed:
             self._change(Event.MISSION_DONE, "mission complete")
             self.mission_changed = True
-        elif (mode == Mode.LAND or mode == Mode.MISSION) and gen.landed:
+        elif (mode == Mode.LAND or mode == Mode.MISSION or mode == Mode.RTL) and gen.landed:
             self._land_detector(dt_us)
 
     def _land_detector(self, dt_us: int) -> None:
@@ -620,7 +620,7 @@ class Autopilot:
                 self._gen_is_mission = False
             elif kind == "mission":
                 first = op[1]
-                items = self._local[first:]
+                items = self._local[first - self.mission.first_seq:]   # after a home row: seq 1 is _local[0]
                 self.gen = TrajectoryGenerator(items, self.limits, self._start_position(op[2]), t)
                 self._gen_is_mission = True
                 if items and items[0].seq != self.mission_current:
@@ -629,14 +629,16 @@ class Autopilot:
             elif kind == "resume":
                 if self.gen is not None:
                     self.gen.resume()
-            elif kind in ("hold", "land"):
+            elif kind in ("hold", "land", "rtl"):
                 if self.gen is None:
                     self.gen = TrajectoryGenerator((), self.limits, self._start_position(True), t)
                     self._gen_is_mission = False
                 if kind == "hold":
                     self.gen.hold()
-                else:
+                elif kind == "land":
                     self.gen.land()
+                else:
+                    self.gen.return_home()
             self._touch_us = 0
 
     # ------------------------------------------------------------------ modes
@@ -747,6 +749,8 @@ class Autopilot:
         n = len(self.mission.items)
         if first is not None and not 0 <= first < n:
             return self._refuse(DENIED, "mission start", f"item {first} not in 0..{n - 1}")
+        if first is not None:
+            first = max(first, self.mission.first_seq)     # a home row (item 0) is not flown
         if first is None and self._resumable():
             res, why = self._command(Event.MISSION, why="resumed")
             if res == ACCEPTED:
@@ -756,8 +760,8 @@ class Autopilot:
             return ACCEPTED, "already flying the mission"
         from_ground = self.mode in GROUND_MODES
         start = self.mission_current if first is None else first
-        if not 0 <= start < n:
-            start = 0
+        if not self.mission.first_seq <= start < n:
+            start = self.mission.first_seq
         res, why = self._command(Event.MISSION, why=f"from item {start}")
         if res == ACCEPTED:
             self._ops.append(("mission", start, from_ground))
@@ -779,11 +783,22 @@ class Autopilot:
             self._ops.append(("land",))
         return res, why
 
+    def rtl(self) -> tuple[int, str]:
+        """Return to launch (PX4 AUTO.RTL): brake, fly level to above home at the height it has
+        (ours: no climb to a return altitude, the balloon is above), land there (docs/missions.md)."""
+        if self.mode == Mode.RTL:
+            return ACCEPTED, "already returning"
+        res, why = self._command(Event.RTL)
+        if res == ACCEPTED:
+            self._ops.append(("rtl",))
+        return res, why
+
     def set_current(self, seq: int) -> tuple[int, str]:
         """MISSION_SET_CURRENT / DO_SET_MISSION_CURRENT: fly on from item seq."""
         n = len(self.mission.items) if self.mission is not None else 0
         if not 0 <= seq < n:
             return self._refuse(DENIED, "set current item", f"item {seq} not in 0..{n - 1}")
+        seq = max(seq, self.mission.first_seq)      # `wp set 0` on a home row: its first waypoint
         self.mission_current = seq
         self.mission_changed = True
         if self.mode == Mode.MISSION:
@@ -815,7 +830,8 @@ class Autopilot:
 
     @property
     def mission_count(self) -> int:
-        return len(self.mission.items) if self.mission is not None else 0
+        """Items to fly (MISSION_CURRENT.total: a home row is left out, as the message asks)."""
+        return len(self.mission.flown_items) if self.mission is not None else 0
 
     @property
     def mission_state(self) -> int:

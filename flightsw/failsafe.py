@@ -21,7 +21,7 @@ from protocol import mavlink_vamex as mav
 
 from .modes import FLYING_MODES, Mode
 
-# PX4 NAV_DLL_ACT values: 0 disabled, 1 hold, 2 return (no RTL on this vehicle: refused), 3 land
+# PX4 NAV_DLL_ACT values: 0 disabled, 1 hold, 2 return (not offered here: refused), 3 land
 NAV_DLL_ACT = ("continue", "hold", "", "land")
 ACTIONS = tuple(a for a in NAV_DLL_ACT if a)
 

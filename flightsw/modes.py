@@ -12,6 +12,8 @@ Modes (PX4 custom mode shown to ground stations, MAV_LANDED_STATE):
     HOLD       braking to a stop, then holding position     AUTO.LOITER    IN_AIR
     LAND       descending to the ground where it is         AUTO.LAND      LANDING
     LANDED     touched down, still armed (auto-disarm)      AUTO.LAND      ON_GROUND
+    RTL        braking, back above home at the altitude     AUTO.RTL       IN_AIR
+               it has, then landing there
 
 Events and where they come from:
 
@@ -20,6 +22,7 @@ Events and where they come from:
     MISSION                        MISSION_START (300), DO_SET_MODE AUTO.MISSION, --autostart
     HOLD                           NAV_LOITER_UNLIM (17), DO_SET_MODE AUTO.LOITER
     LAND                           NAV_LAND (21), DO_SET_MODE AUTO.LAND
+    RTL                            NAV_RETURN_TO_LAUNCH (20), DO_SET_MODE AUTO.RTL
     TAKEOFF_DONE, MISSION_DONE     the trajectory generator (take-off altitude reached, mission
                                    finished without landing: PX4 then loiters)
     TOUCHDOWN                      the land detector (command on the ground, vehicle on the
@@ -47,6 +50,7 @@ class Mode(IntEnum):
     HOLD = 4
     LAND = 5
     LANDED = 6
+    RTL = 7
 
 
 class Event(IntEnum):
@@ -62,10 +66,11 @@ class Event(IntEnum):
     TOUCHDOWN = 9
     DISARM_TIMEOUT = 10
     RESET = 11
+    RTL = 12
 
 
-ARMED_MODES = frozenset({Mode.ARMED, Mode.TAKEOFF, Mode.MISSION, Mode.HOLD, Mode.LAND, Mode.LANDED})
-FLYING_MODES = frozenset({Mode.TAKEOFF, Mode.MISSION, Mode.HOLD, Mode.LAND})
+ARMED_MODES = frozenset({Mode.ARMED, Mode.TAKEOFF, Mode.MISSION, Mode.HOLD, Mode.LAND, Mode.LANDED, Mode.RTL})
+FLYING_MODES = frozenset({Mode.TAKEOFF, Mode.MISSION, Mode.HOLD, Mode.LAND, Mode.RTL})
 GROUND_MODES = frozenset({Mode.DISARMED, Mode.ARMED, Mode.LANDED})
 
 # --- PX4 custom modes: the one table of protocol/px4_modes.py, under the names used here --------
@@ -96,6 +101,7 @@ MODE_INFO = {
     Mode.HOLD: ("HOLD", PX4_AUTO_LOITER, LANDED_STATE_IN_AIR),
     Mode.LAND: ("LAND", PX4_AUTO_LAND, LANDED_STATE_LANDING),
     Mode.LANDED: ("LANDED", PX4_AUTO_LAND, LANDED_STATE_ON_GROUND),
+    Mode.RTL: ("RTL", PX4_AUTO_RTL, LANDED_STATE_IN_AIR),
 }
 
 
@@ -112,8 +118,8 @@ def landed_state(mode: Mode) -> int:
 
 
 # --- the table ------------------------------------------------------------------------------
-_D, _A, _T, _M, _H, _L, _G = (Mode.DISARMED, Mode.ARMED, Mode.TAKEOFF, Mode.MISSION, Mode.HOLD,
-                              Mode.LAND, Mode.LANDED)
+_D, _A, _T, _M, _H, _L, _G, _R = (Mode.DISARMED, Mode.ARMED, Mode.TAKEOFF, Mode.MISSION, Mode.HOLD,
+                                  Mode.LAND, Mode.LANDED, Mode.RTL)
 E = Event
 TRANSITIONS: dict[tuple[Mode, Event], Mode] = {
     (_D, E.ARM): _A,
@@ -125,17 +131,22 @@ TRANSITIONS: dict[tuple[Mode, Event], Mode] = {
 
     (_T, E.ARM): _T, (_T, E.TAKEOFF): _T,
     (_T, E.TAKEOFF_DONE): _H, (_T, E.HOLD): _H, (_T, E.LAND): _L, (_T, E.MISSION): _M,
-    (_T, E.FORCE_DISARM): _D,
+    (_T, E.FORCE_DISARM): _D, (_T, E.RTL): _R,
 
     (_M, E.ARM): _M, (_M, E.MISSION): _M,
     (_M, E.HOLD): _H, (_M, E.LAND): _L, (_M, E.MISSION_DONE): _H, (_M, E.TOUCHDOWN): _G,
-    (_M, E.FORCE_DISARM): _D,
+    (_M, E.FORCE_DISARM): _D, (_M, E.RTL): _R,
 
     (_H, E.ARM): _H, (_H, E.HOLD): _H,
-    (_H, E.MISSION): _M, (_H, E.LAND): _L, (_H, E.FORCE_DISARM): _D,
+    (_H, E.MISSION): _M, (_H, E.LAND): _L, (_H, E.FORCE_DISARM): _D, (_H, E.RTL): _R,
 
     (_L, E.ARM): _L, (_L, E.LAND): _L,
     (_L, E.HOLD): _H, (_L, E.MISSION): _M, (_L, E.TOUCHDOWN): _G, (_L, E.FORCE_DISARM): _D,
+    (_L, E.RTL): _R,
+
+    (_R, E.ARM): _R, (_R, E.RTL): _R,
+    (_R, E.HOLD): _H, (_R, E.LAND): _L, (_R, E.MISSION): _M, (_R, E.TOUCHDOWN): _G,
+    (_R, E.FORCE_DISARM): _D,
 
     (_G, E.ARM): _G,
     (_G, E.DISARM): _D, (_G, E.FORCE_DISARM): _D, (_G, E.DISARM_TIMEOUT): _D,
@@ -143,7 +154,7 @@ TRANSITIONS: dict[tuple[Mode, Event], Mode] = {
 }
 for _m in Mode:
     TRANSITIONS[(_m, E.RESET)] = _D
-del _m, _D, _A, _T, _M, _H, _L, _G
+del _m, _D, _A, _T, _M, _H, _L, _G, _R
 
 
 def _refusal(mode: Mode, event: Event) -> str:
@@ -153,7 +164,7 @@ def _refusal(mode: Mode, event: Event) -> str:
         return "in flight: land first (or force)"
     if event in (Event.TAKEOFF,) and mode in FLYING_MODES:
         return "already in the air"
-    if event in (Event.HOLD, Event.LAND) and mode in GROUND_MODES:
+    if event in (Event.HOLD, Event.LAND, Event.RTL) and mode in GROUND_MODES:
         return "on the ground"
     if event in (Event.TAKEOFF_DONE, Event.MISSION_DONE, Event.TOUCHDOWN, Event.DISARM_TIMEOUT):
         return f"{event.name} does not apply in {mode.name}"

@@ -13,6 +13,14 @@ Formats
   ``seq current frame command p1 p2 p3 p4 x y z autocontinue``; line 0 is home (absolute
   altitude), the mission items follow with WPL seq = item seq + 1 (ArduPilot/QGC convention).
 
+The home row over MAVLink (ArduPilot's item 0): a ground station that uploads a WPL file as it is
+(MAVProxy's ``wp load``) sends line 0 as mission item 0. `is_home_row` recognises it (NAV_WAYPOINT
+in an absolute-altitude frame with params 1..4 zero, as QGC, Mission Planner and MAVProxy write
+it); `mission_from_items` then keeps it as item 0 of a Mission with ``home_row=True``: it is
+checked as a home position, not as a waypoint, it is not flown (`flown_items`, `to_local`), and it
+is sent back as item 0 on download so that the file round-trips. A list without such a row (PX4,
+MAVSDK, QGC for PX4) is flown from item 0. docs/missions.md, "The home row".
+
 `MissionItem` mirrors MAVLink MISSION_ITEM_INT: x, y are integers (degE7 for global frames,
 metres * 1e4 for local frames), params and z are stored as float32 values as on the wire, so a
 mission survives file -> items -> MAVLink -> items -> file without change.
@@ -408,7 +416,10 @@ def _empty_rally() -> dict:
 
 @dataclass(frozen=True)
 class Mission:
-    """A validated mission: home and items (seq 0..n-1), plus the .plan extras kept verbatim."""
+    """A validated mission: home and items (seq 0..n-1), plus the .plan extras kept verbatim.
+
+    home_row: items[0] is a home row uploaded with the mission (ArduPilot's convention, see the
+    module text): not flown; `flown_items` are items[1:], still numbered by their seq."""
 
     items: tuple[MissionItem, ...]
     home: Home = field(default_factory=Home)
@@ -419,9 +430,19 @@ class Mission:
     ground_station: str = "vamex-gcs"
     geofence: dict = field(default_factory=_empty_fence, compare=True)
     rally_points: dict = field(default_factory=_empty_rally, compare=True)
+    home_row: bool = False
 
     def __post_init__(self):
         object.__setattr__(self, "items", tuple(self.items))
+
+    @property
+    def first_seq(self) -> int:
+        """seq of the first item flown: 1 after a home row, else 0."""
+        return 1 if self.home_row else 0
+
+    @property
+    def flown_items(self) -> tuple[MissionItem, ...]:
+        return self.items[self.first_seq:]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -510,17 +531,43 @@ def check_item(item: MissionItem, home: Home, limits: ValidationLimits = DEFAULT
                              f"{limits.max_radius_m:g} m limit")
 
 
+def is_home_row(item: MissionItem) -> bool:
+    """Item 0 as QGC, Mission Planner and MAVProxy write home into a WPL file (and MAVProxy's
+    `wp load` uploads it): NAV_WAYPOINT in an absolute-altitude frame (GLOBAL, GLOBAL_INT) with
+    params 1..4 zero. A PX4-style first waypoint in AMSL with no hold, radius, pass or yaw would
+    look the same; the vehicle says in a STATUSTEXT when it takes item 0 as home."""
+    return (item.seq == 0 and item.command == MAV_CMD_NAV_WAYPOINT
+            and item.frame in ABSOLUTE_ALT_FRAMES and item.params4 == (0.0, 0.0, 0.0, 0.0))
+
+
+def check_home_row(item: MissionItem) -> None:
+    """Raise ValueError(fault) if a home row is not a usable position (it is not flown, so the
+    altitude and radius limits of waypoints do not apply; its altitude only has to be a number)."""
+    if item.mission_type != MAV_MISSION_TYPE_MISSION:
+        raise ValueError(f"mission_type {item.mission_type} is not a mission (0)")
+    if item.autocontinue not in (0, 1) or item.current not in (0, 1):
+        raise ValueError("current and autocontinue must be 0 or 1")
+    if not math.isfinite(item.z):
+        raise ValueError("param 7 (home altitude) is not a finite number")
+    if not (-90e7 <= item.x <= 90e7 and -180e7 <= item.y <= 180e7):
+        raise ValueError(f"home latitude/longitude out of range: {item.lat_deg}, {item.lon_deg}")
+
+
 def validate_mission(mission: Mission, limits: ValidationLimits = DEFAULT_LIMITS,
                      source: str = "<mission>", lines: Sequence[int] | None = None) -> Mission:
     """Check every item; raise MissionFileError naming source, item (and line) and fault."""
-    if not mission.items:
-        raise MissionFileError(source, "mission is empty (no items)")
+    if not mission.flown_items:
+        raise MissionFileError(source, "mission is empty (no items)" if not mission.items
+                               else "mission has only a home row (no items to fly)")
     for i, item in enumerate(mission.items):
         line = lines[i] if lines is not None else None
         if item.seq != i:
             raise MissionFileError(source, f"seq {item.seq} out of order (expected {i})",
                                    item=i, line=line)
         try:
+            if i == 0 and mission.home_row:
+                check_home_row(item)
+                continue
             check_item(item, mission.home, limits)
         except ValueError as e:
             raise MissionFileError(source, str(e), item=i, line=line) from None
@@ -652,6 +699,12 @@ def _plan_item(item: MissionItem) -> dict:
     return d
 
 
+def _renumbered(mission: Mission) -> tuple[MissionItem, ...]:
+    """The flown items from seq 0: files carry home in their own place (plannedHomePosition,
+    WPL line 0), never a home row among the items."""
+    return tuple(it.with_seq(i) for i, it in enumerate(mission.flown_items))
+
+
 def plan_text(mission: Mission) -> str:
     """The .plan JSON text of a mission (QGC's layout: sorted keys, 4-space indent)."""
     h = mission.home
@@ -663,7 +716,7 @@ def plan_text(mission: Mission) -> str:
             "cruiseSpeed": _json_num(mission.cruise_speed),
             "firmwareType": mission.firmware_type,
             "hoverSpeed": _json_num(mission.hover_speed),
-            "items": [_plan_item(it) for it in mission.items],
+            "items": [_plan_item(it) for it in _renumbered(mission)],
             "plannedHomePosition": [_json_num(h.lat_deg), _json_num(h.lon_deg),
                                     _json_num(h.alt_m)],
             "vehicleType": mission.vehicle_type,
@@ -693,7 +746,7 @@ def wpl_text(mission: Mission) -> str:
              "\t".join(["0", "1", str(MAV_FRAME_GLOBAL), str(MAV_CMD_NAV_WAYPOINT),
                         "0", "0", "0", "0", f"{h.lat_deg:.7f}", f"{h.lon_deg:.7f}",
                         f"{h.alt_m:.3f}", "1"])]
-    for it in mission.items:
+    for it in _renumbered(mission):
         xv = it.x / 1e7 if it.frame in GLOBAL_FRAMES else it.x / 1e4
         yv = it.y / 1e7 if it.frame in GLOBAL_FRAMES else it.y / 1e4
         fields = [str(it.seq + 1), str(it.current), str(it.frame), str(it.command)]
@@ -817,8 +870,10 @@ def save_mission(mission: Mission, path: str | Path) -> None:
 def mission_from_items(items: Iterable[MissionItem], home: Home | None = None,
                        limits: ValidationLimits = DEFAULT_LIMITS, source: str = "<items>",
                        **extra) -> Mission:
-    """Validated Mission from items (e.g. downloaded over MAVLink); seq is renumbered 0..n-1."""
+    """Validated Mission from items (e.g. downloaded over MAVLink); seq is renumbered 0..n-1.
+    An item 0 that `is_home_row` makes it a Mission with home_row=True (ArduPilot's item 0)."""
     its = tuple(it.with_seq(i) for i, it in enumerate(items))
+    extra.setdefault("home_row", bool(its) and is_home_row(its[0]))
     return validate_mission(Mission(items=its, home=home or Home(), **extra), limits, source)
 
 
@@ -848,10 +903,11 @@ class LocalItem:
 
 
 def to_local(mission: Mission) -> tuple[LocalItem, ...]:
-    """The mission's items in local NED relative to its home point (the take-off point)."""
+    """The mission's flown items (not a home row) in local NED relative to its home point (the
+    take-off point); seq stays the item's own."""
     out = []
     home = mission.home
-    for it in mission.items:
+    for it in mission.flown_items:
         c = it.command
         if c == MAV_CMD_DO_CHANGE_SPEED:
             out.append(LocalItem(it.seq, c, speed_type=int(it.param1), speed=float(it.param2),
@@ -903,7 +959,7 @@ def _main(argv: Sequence[str]) -> int:
     h = mission.home
     print(f"{argv[0]}: {len(mission.items)} items, home {h.lat_deg:.7f} {h.lon_deg:.7f} "
           f"{h.alt_m:.3f} m")
-    for it, loc in zip(mission.items, to_local(mission)):
+    for it, loc in zip(mission.flown_items, to_local(mission)):
         pos = " ".join("   -   " if math.isnan(v) else f"{round(v, 2) + 0.0:7.2f}"
                        for v in loc.position)
         extra = f" hold {loc.hold_s:g} s" if loc.hold_s else ""

@@ -9,8 +9,11 @@ if [ ! -x .venv/bin/python ]; then
   "$PY" -m venv .venv
 fi
 log=.venv/setup.log
+# the extra 'mavproxy' without its GUI dependencies (pyproject.toml says why)
+mavproxy=$(.venv/bin/python -c 'import tomllib; print(" ".join(tomllib.load(open("pyproject.toml", "rb"))["project"]["optional-dependencies"]["mavproxy"]))')
 if ! { .venv/bin/python -m pip install -q --upgrade pip &&
-       .venv/bin/python -m pip install -q -e ".[test]"; } >"$log" 2>&1; then
+       .venv/bin/python -m pip install -q -e ".[test]" &&
+       .venv/bin/python -m pip install -q --no-deps $mavproxy; } >"$log" 2>&1; then
   cat "$log" >&2
   echo "setup: installing the project into .venv failed (log above, also in $log)" >&2
   exit 1

@@ -355,6 +355,25 @@ def test_hold_stops_the_mission_and_mission_start_resumes_it():
     assert abs(sim.x[1] - 5.0) < 0.1 and ap.mode in (Mode.LANDED, Mode.DISARMED)
 
 
+def test_rtl_brakes_flies_level_back_above_home_and_lands_there():
+    ap = make_ap(mission=load_mission(SHORT_HOP))
+    sim = PlantStandIn()
+    sim.step_autopilot(ap)
+    assert ap.rtl()[0] == TEMPORARILY_REJECTED                  # disarmed / on the ground
+    ap.arm(hil_fresh=True)
+    assert ap.rtl()[0] == TEMPORARILY_REJECTED
+    ap.start_mission()
+    fly(ap, sim, 10.0)                                          # at 3 m, on the way east
+    assert ap.mission_current == 2 and sim.x[1] > 0.5
+    assert ap.rtl()[0] == ACCEPTED and ap.mode == Mode.RTL
+    height = -sim.x[2]
+    fly(ap, sim, 6.0)
+    assert abs(-sim.x[2] - height) < 0.2                        # level: no climb, no descent yet
+    fly(ap, sim, 20.0)
+    assert ap.mode in (Mode.LANDED, Mode.DISARMED)
+    assert math.hypot(sim.x[0], sim.x[1]) < 0.1 and abs(sim.x[2] + 0.2) < 0.05
+
+
 def test_force_disarm_in_flight_cuts_the_motors():
     ap = make_ap(autostart=True, mission=load_mission(SHORT_HOP))
     sim = PlantStandIn()
@@ -444,7 +463,8 @@ def test_do_set_mode_px4_custom_modes_and_the_legacy_set_mode():
     assert rig.long(mav.MAV_CMD_DO_SET_MODE, 1, 4, 3)[0] == ACCEPTED                  # already
     assert rig.long(mav.MAV_CMD_DO_SET_MODE, 0, 4, 4)[0] == DENIED                    # no custom bit
     assert rig.long(mav.MAV_CMD_DO_SET_MODE, 1, 3, 0)[0] == DENIED                    # POSCTL
-    assert rig.long(mav.MAV_CMD_DO_SET_MODE, 1, 4, 5)[0] == DENIED                    # RTL
+    assert rig.long(mav.MAV_CMD_DO_SET_MODE, 1, 4, 7)[0] == DENIED                    # RTGS
+    assert rig.long(mav.MAV_CMD_DO_SET_MODE, 1, 4, 5)[0] == ACCEPTED and rig.ap.mode == Mode.RTL
     assert rig.long(mav.MAV_CMD_DO_SET_MODE, 1, math.nan, 4)[0] == DENIED
     out = rig.ch.handle(_wire(mav.MAVLink_set_mode_message(1, 1, 0x04040000)), rig.now, True)
     assert out[0][1].command == mav.MAV_CMD_DO_SET_MODE and out[0][1].result == ACCEPTED

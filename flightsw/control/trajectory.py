@@ -255,6 +255,7 @@ class TrajectoryGenerator:
       time, then the internal time advances by dt (seconds, a whole number of microseconds).
     hold(): stop smoothly where you are (brake at the limits along the current velocity).
     land(): stop, then descend at the descent speed to the ground (limits.ground_z_m).
+    return_home(): stop, fly level to (0, 0) at the height reached, then land there (RTL).
     resume(): after hold(), fly the current item again from here; after an item with
       autocontinue = 0, go on with the next item.
     Properties: time_us, item_index, complete, landed, paused, acceleration (last a_c).
@@ -307,6 +308,11 @@ class TrajectoryGenerator:
         self._stop_then([("move", (math.nan, math.nan, g), "land"), ("landed",), ("hold",)],
                         "land")
 
+    def return_home(self) -> None:
+        g, nan = self.limits.ground_z_m, math.nan
+        self._stop_then([("move", (0.0, 0.0, nan), "leg"), ("move", (nan, nan, g), "land"), ("landed",),
+                         ("hold",)], "rtl")
+
     def resume(self) -> None:
         if self._complete or self._paused is None:
             return
@@ -339,7 +345,8 @@ class TrajectoryGenerator:
 
     @property
     def paused(self) -> str | None:
-        """None, 'hold', 'land' (after hold()/land()) or 'stop' (item with autocontinue 0)."""
+        """None, 'hold', 'land', 'rtl' (after hold()/land()/return_home()) or 'stop' (item with
+        autocontinue 0)."""
         return self._paused
 
     @property

@@ -22,8 +22,8 @@ Commands: COMPONENT_ARM_DISARM (400; param2 = 21196 forces a disarm in flight), 
 (300; param1 = first item, NaN = go on from the current one), NAV_TAKEOFF (22; param7 altitude:
 read as AMSL when within 1 km of home's altitude (PX4's meaning; home is at -4906 m, so the two
 cannot be confused), else as metres above home (ArduPilot's/MAVProxy's); NaN = MIS_TAKEOFF_ALT;
-COMMAND_INT: by its frame), NAV_LAND (21, here), NAV_LOITER_UNLIM (17, hold here), DO_SET_MODE
-(176: PX4 custom modes AUTO.MISSION, AUTO.LOITER, AUTO.LAND, AUTO.TAKEOFF), DO_SET_MISSION_CURRENT
+COMMAND_INT: by its frame), NAV_LAND (21, here), NAV_LOITER_UNLIM (17, hold here), NAV_RETURN_TO_LAUNCH (20), DO_SET_MODE
+(176: PX4 custom modes AUTO.MISSION, AUTO.LOITER, AUTO.LAND, AUTO.TAKEOFF, AUTO.RTL), DO_SET_MISSION_CURRENT
 (224), SET_MESSAGE_INTERVAL (511), GET_MESSAGE_INTERVAL (510), REQUEST_MESSAGE (512),
 REQUEST_AUTOPILOT_CAPABILITIES (520).
 """
@@ -152,6 +152,8 @@ class CommandHandler:
             return ap.land()[0], []
         if command == CMD.MAV_CMD_NAV_LOITER_UNLIM:
             return ap.hold()[0], []
+        if command == CMD.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            return ap.rtl()[0], []
         if command == CMD.MAV_CMD_DO_SET_MODE:
             return self._set_mode(p[0], p[1], hil_fresh, p[2])
         if command == CMD.MAV_CMD_DO_SET_MISSION_CURRENT:
@@ -224,6 +226,8 @@ class CommandHandler:
             return ap.hold()[0], []
         if sub == M.PX4_AUTO_LAND:
             return ap.land()[0], []
+        if sub == M.PX4_AUTO_RTL:
+            return ap.rtl()[0], []
         if sub == M.PX4_AUTO_TAKEOFF:
             return ap.takeoff(None)[0], []
         if sub == M.PX4_AUTO_READY and ap.mode in M.GROUND_MODES:

@@ -35,6 +35,13 @@ MAV_MISSION_INVALID_SEQUENCE, so that a ground station sending only wrong items 
 which is why MISSION_ITEM_INT is what we request and advertise (MISSION_INT). A lost final ACK is sent again when the ground station
 repeats the last item. MISSION_COUNT 0 clears the mission.
 
+Home row (ArduPilot's item 0, protocol/missions.py `is_home_row`): an upload whose item 0 is a
+home row (what MAVProxy's `wp load` sends from a QGC WPL 110 file) is accepted with that row
+checked as a home position only; it is kept and sent back as item 0 on download (so that `wp
+list`/`wp save` give the file again), but not flown and it does not move the vehicle's home (the
+take-off point). MISSION_CURRENT, MISSION_ITEM_REACHED and MISSION_SET_CURRENT keep the upload's
+numbering (1..N then). A STATUSTEXT says so. docs/missions.md, "The home row".
+
 Download: MISSION_REQUEST_LIST -> MISSION_COUNT; MISSION_REQUEST_INT seq -> MISSION_ITEM_INT
 (MISSION_REQUEST -> legacy MISSION_ITEM); a seq outside the mission -> MISSION_ACK
 MAV_MISSION_INVALID_SEQUENCE; the ground station's MISSION_ACK ends it (stateless on our side).
@@ -55,7 +62,8 @@ from typing import Any
 from protocol import mavlink_vamex as mav
 from protocol.missions import (COMMAND_NAMES, DEFAULT_LIMITS, FRAME_NAMES, GLOBAL_FRAMES,
                                MAV_FRAME_MISSION, Home, MissionFileError, MissionItem,
-                               ValidationLimits, check_item, mission_from_items)
+                               ValidationLimits, check_home_row, check_item, is_home_row,
+                               mission_from_items)
 
 TIMEOUT_S = 1.5          # PX4's mission item re-request timeout (order of)
 RETRIES = 5              # re-requests before giving up
@@ -245,7 +253,10 @@ class MissionProtocol:
             return self._fail(R.MAV_MISSION_INVALID_PARAM5_X if "x" in str(e) else R.MAV_MISSION_ERROR,
                               f"item {seq}: {e}")
         try:
-            check_item(item, self.home, self.limits)
+            if is_home_row(item):          # ArduPilot's item 0: a position, not a waypoint
+                check_home_row(item)
+            else:
+                check_item(item, self.home, self.limits)
         except ValueError as e:
             code = classify_item_fault(item, str(e))
             return self._fail(code, f"item {seq}: {e} ({result_name(code)})")
@@ -266,6 +277,9 @@ class MissionProtocol:
             self.events.append((SEV_WARNING, f"mission upload refused: {why}"))
             return [self._ack(peer, sysid, compid, R.MAV_MISSION_DENIED)]
         self._done = (peer, sysid, compid, up.count, now)
+        if mission.home_row:
+            self.events.append((SEV_INFO, f"mission: item 0 is a home row (not flown), flying items "
+                                          f"1..{len(mission.items) - 1}"))
         return [self._ack(peer, sysid, compid, R.MAV_MISSION_ACCEPTED)]
 
     # --- download / clear -------------------------------------------------------------------
