@@ -39,8 +39,8 @@ from protocol import codec
 from protocol import mavlink_vamex as mav
 from protocol.codec import LOCKSTEP_FLAG
 from protocol.geodesy import MARS_ORIGIN, GeodeticOrigin, geodetic_to_ned
-from protocol.missions import (DEFAULT_LIMITS, MAV_CMD_NAV_TAKEOFF, Home, LocalItem, Mission,
-                               ValidationLimits, to_local)
+from protocol.missions import (DEFAULT_LIMITS, MAV_CMD_NAV_LAND, MAV_CMD_NAV_LOITER_UNLIM, MAV_CMD_NAV_TAKEOFF,
+                               MAV_CMD_NAV_WAYPOINT, Home, LocalItem, Mission, ValidationLimits, to_local)
 
 from .control import controller as C
 from .autopilot_config import AutopilotConfig
@@ -48,6 +48,10 @@ from .control.controller_params import ControllerParams
 from .modes import (ARMED_MODES, FLYING_MODES, GROUND_MODES, Event, Mode, px4_mode_name,
                     transition)
 from .control.trajectory import TrajectoryGenerator, TrajectoryLimits
+from .offboard import OffboardShaper, Setpoint, heading, parse_setpoint, wrap_pi, yaw_rate_towards
+
+# mission items whose param4 is a yaw angle [deg] (common.xml; NaN = keep the heading)
+YAW_ITEMS = frozenset({MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_TAKEOFF, MAV_CMD_NAV_LAND, MAV_CMD_NAV_LOITER_UNLIM})
 
 # MAV_RESULT / MAV_SEVERITY numbers (common.xml)
 ACCEPTED = mav.MAV_RESULT_ACCEPTED
@@ -166,6 +170,13 @@ class Autopilot:
         self.r_c = np.zeros(3)
         self.v_c = np.zeros(3)
         self.yaw_rate_c = 0.0                        # pilot yaw-rate command omega_z,c [rad/s] (eq. 95)
+        self._yaw_target: float | None = None       # heading to hold [rad] (mission item, CONDITION_YAW)
+        self._yaw_rate_max = 0.0                     # its rate limit [rad/s] (0: the configured one)
+        self._yaw_by_seq: dict[int, float] = {}     # mission seq -> yaw of its param4 [rad]
+        self._shaper: OffboardShaper | None = None   # OFFBOARD: r_c towards the setpoint
+        self._sp: Setpoint | None = None             # the last accepted offboard setpoint ...
+        self._sp_us: int | None = None               # ... and its simulated arrival time
+        self.offboard_refused = 0                    # setpoints refused (reported at 1, 10, 100, ...)
         self._c6 = np.zeros(6)
         self.stats = AutopilotStats()
         self.events: list[tuple[int, str]] = []      # (MAV_SEVERITY, text) for STATUSTEXT
@@ -207,6 +218,7 @@ class Autopilot:
         self._warned_slow = False
         self._autostart_pending = False
         self._nav_fault_seen = 0
+        self._sp = self._sp_us = None
         if getattr(self, "navigator", None) is not None:
             self.navigator.reset()
 
@@ -450,6 +462,8 @@ class Autopilot:
         dt_us = self._dt_us()
         self._next_ctrl = t + self.period_us
         self.stats.steps += 1
+        if self.mode == Mode.OFFBOARD and not self._offboard_stream(t):
+            self._offboard_lost(t)
         if self._ops:
             self._apply_ops(t)
         mode = self.mode
@@ -467,17 +481,110 @@ class Autopilot:
                 self._change(Event.DISARM_TIMEOUT, f"auto-disarmed ({why} for {limit:g} s)")
                 self._controls = _ZERO_CONTROLS
             return
+        if mode == Mode.OFFBOARD:
+            self.r_c[:], self.v_c[:] = self._shaper.step(self._sp, dt_us * 1e-6)
+            self._fly(dt_us)
+            return
         gen = self.gen
         out = gen.step_us(dt_us)
         self.r_c[:] = out.r_c
         self.v_c[:] = out.v_c
+        self._fly(dt_us)
+        self._after_command(out.reached, out.item_index, dt_us)
+
+    def _fly(self, dt_us: int) -> None:
         c6 = self._c6
-        if command_step_into(self.x, self.p, self.meas, self.r_c, self.yaw_rate_c, dt_us * 1e-6, self.w2,
+        if command_step_into(self.x, self.p, self.meas, self.r_c, self._yaw_rate_now(), dt_us * 1e-6, self.w2,
                              self.u, self.sig, c6):
             self._controls = c6.tolist() + _ZEROS10
         else:
             self._bad_output(1)
-        self._after_command(out.reached, out.item_index, dt_us)
+
+    # ------------------------------------------------------------------ yaw (eq. 95's command)
+    @property
+    def yaw(self) -> float:
+        """Heading of the measurement [rad] (ZYX yaw of its quaternion)."""
+        m = self.meas
+        return heading(m[6], m[7], m[8], m[9])
+
+    def _yaw_rate_now(self) -> float:
+        """omega_z,c of eq. (95) for this step: the offboard setpoint's yaw (heading loop) or yaw
+        rate, else a heading to hold (mission item param4, CONDITION_YAW), else the pilot's
+        yaw_rate_c (0: what the paper flies, bit for bit)."""
+        cfg = self.config
+        rmax = math.radians(cfg.yaw_rate_max_deg_s)
+        if self.mode == Mode.OFFBOARD:
+            sp = self._sp
+            if not math.isnan(sp.yaw):
+                return yaw_rate_towards(sp.yaw, self.yaw, cfg.yaw_p_1_s, rmax)
+            if not math.isnan(sp.yaw_rate):
+                return min(max(sp.yaw_rate, -rmax), rmax)
+            return 0.0
+        if self._yaw_target is not None:
+            lim = self._yaw_rate_max if self._yaw_rate_max > 0.0 else rmax
+            return yaw_rate_towards(self._yaw_target, self.yaw, cfg.yaw_p_1_s, min(lim, rmax))
+        return self.yaw_rate_c
+
+    def _item_yaw(self, seq: int) -> None:
+        """A mission item that becomes current sets the heading its param4 asks for."""
+        yaw = self._yaw_by_seq.get(seq)
+        if yaw is not None:
+            self._yaw_target, self._yaw_rate_max = yaw, 0.0
+
+    def condition_yaw(self, angle_deg: float, rate_deg_s: float, relative: bool) -> tuple[int, str]:
+        """MAV_CMD_CONDITION_YAW: hold heading angle_deg (relative: from the heading held, or the
+        vehicle's), turning at most rate_deg_s (0: the configured limit), by the shortest way."""
+        if not (math.isfinite(angle_deg) and math.isfinite(rate_deg_s)) or rate_deg_s < 0.0:
+            return self._refuse(DENIED, "condition yaw", f"angle {angle_deg:g} deg, rate {rate_deg_s:g} deg/s")
+        if self.mode not in FLYING_MODES or self.mode == Mode.OFFBOARD:
+            why = "on the ground" if self.mode not in FLYING_MODES else "in OFFBOARD the setpoints steer the yaw"
+            return self._refuse(TEMPORARILY_REJECTED, "condition yaw", why)
+        base = (self._yaw_target if self._yaw_target is not None else self.yaw) if relative else 0.0
+        self._yaw_target = wrap_pi(base + math.radians(angle_deg))
+        self._yaw_rate_max = math.radians(rate_deg_s)
+        return ACCEPTED, ""
+
+    # ------------------------------------------------------------------ offboard (flightsw/offboard.py)
+    def offboard_setpoint(self, msg) -> bool:
+        """A SET_POSITION_TARGET_LOCAL_NED: kept as the setpoint (and as a sign of the stream) if
+        it is valid, else refused with a STATUSTEXT (at the 1st, 10th, 100th ... refusal)."""
+        if self.t_us is None:
+            return False                        # no state yet: nothing to relate it to
+        sp = parse_setpoint(msg, self.meas[0:3], self.yaw)
+        if isinstance(sp, str):
+            self.offboard_refused += 1
+            if _decimal_power(self.offboard_refused):
+                self._event(SEV_WARNING, f"SET_POSITION_TARGET_LOCAL_NED refused (#{self.offboard_refused}): {sp}"[:150])
+            return False
+        self._sp, self._sp_us = sp, self.t_us
+        return True
+
+    def _offboard_stream(self, t: int) -> bool:
+        """PX4's rule (offboardCheck.cpp): a valid setpoint younger than COM_OF_LOSS_T."""
+        return self._sp_us is not None and t - self._sp_us <= self.config.offboard_loss_timeout_s * 1e6
+
+    def offboard(self) -> tuple[int, str]:
+        """DO_SET_MODE OFFBOARD: only while setpoints stream (TEMPORARILY_REJECTED otherwise, as
+        PX4 answers a mode switch it denies)."""
+        if self.mode == Mode.OFFBOARD:
+            return ACCEPTED, "already offboard"
+        if self.mode in ARMED_MODES and not (self.t_us is not None and self._offboard_stream(self.t_us)):
+            return self._refuse(TEMPORARILY_REJECTED, "offboard",
+                                f"no offboard setpoint stream (none valid within "
+                                f"{self.config.offboard_loss_timeout_s:g} s)")
+        from_ground = self.mode in GROUND_MODES
+        res, why = self._command(Event.OFFBOARD)
+        if res == ACCEPTED:
+            self._ops.append(("offboard", from_ground))
+        return res, why
+
+    def _offboard_lost(self, t: int) -> None:
+        """The stream stopped for COM_OF_LOSS_T: the configured failsafe (PX4 COM_OBL_RC_ACT)."""
+        action = self.config.offboard_loss_action
+        age = (t - self._sp_us) / 1e6 if self._sp_us is not None else math.inf
+        word = {"hold": "holding", "land": "landing", "rtl": "returning"}[action]
+        self._event(SEV_CRITICAL, f"Failsafe: offboard setpoints lost ({age:.1f} s without one), {word}")
+        {"hold": self.hold, "land": self.land, "rtl": self.rtl}[action]()
 
     def _bad_output(self, n: int) -> None:
         for _ in range(n):
@@ -494,6 +601,7 @@ class Autopilot:
             if item_index != self.mission_current:
                 self.mission_current = item_index
                 self.mission_changed = True
+                self._item_yaw(item_index)
         mode = self.mode
         if mode == Mode.TAKEOFF and gen.complete:
             self._change(Event.TAKEOFF_DONE, "take-off complete")
@@ -537,7 +645,8 @@ class Autopilot:
         gen = self.gen
         per = self.period_us
         if (n_max <= 0 or self.t_us is None or self._ops or self.mode not in FLYING_MODES or gen is None
-                or gen.landed or self._interval != per or self._next_ctrl != self.t_us + per):
+                or gen.landed or self._interval != per or self._next_ctrl != self.t_us + per
+                or self._yaw_target is not None or self._yaw_by_seq):   # the heading loop reads each step
             return 0
         saved = self._plan_state() if self.navigator is not None else None
         r, v, landing = self._plan(n_max)
@@ -601,7 +710,7 @@ class Autopilot:
 
     # ------------------------------------------------------------------ pilot command
     def _start_position(self, from_ground: bool) -> tuple[float, float, float]:
-        if from_ground or self.gen is None:
+        if from_ground or (self.gen is None and self._shaper is None):
             return (float(self.meas[0]), float(self.meas[1]), float(self.meas[2]))
         return (float(self.r_c[0]), float(self.r_c[1]), float(self.r_c[2]))
 
@@ -609,6 +718,19 @@ class Autopilot:
         ops, self._ops = self._ops, []
         for op in ops:
             kind = op[0]
+            if kind == "offboard":
+                if op[1]:                      # from the ground: as a take-off starts the controller
+                    thrust = self._idle_thrust if self._controls is self._idle_controls else 0.0
+                    self.x[:] = C.init_state_packed(self.p, self.meas, thrust)
+                self._shaper = OffboardShaper(self.limits, self._start_position(op[1]))
+                self.gen = None
+                self._gen_is_mission = False
+                self._yaw_target = None        # the setpoints steer the heading now
+                continue
+            if self._shaper is not None:       # leaving OFFBOARD: on from the command where it is
+                self.gen = TrajectoryGenerator((), self.limits, tuple(self.r_c.tolist()), t)
+                self._gen_is_mission = False
+                self._shaper = None
             if kind in ("takeoff", "mission") and op[2]:
                 # leaving the ground: the controller starts from this measurement (Sect. 3.1.4),
                 # its thrust integrator at what the rotors give now (idle, or 0.1 N at rest)
@@ -626,6 +748,8 @@ class Autopilot:
                 if items and items[0].seq != self.mission_current:
                     self.mission_current = items[0].seq
                     self.mission_changed = True
+                if items:
+                    self._item_yaw(items[0].seq)
             elif kind == "resume":
                 if self.gen is not None:
                     self.gen.resume()
@@ -656,6 +780,8 @@ class Autopilot:
                 self.gen = None
                 self._gen_is_mission = False
                 self._ops = []
+                self._shaper = None
+                self._yaw_target = None
             text = f"{px4_mode_name(new)} {new.name}"
             if why:
                 text += f": {why}"
@@ -821,6 +947,9 @@ class Autopilot:
             return False, reason
         self.mission = mission if (mission is not None and mission.items) else None
         self._local = to_local(self.mission) if self.mission is not None else ()
+        self._yaw_by_seq = {it.seq: wrap_pi(math.radians(it.param4)) for it in
+                            (self.mission.flown_items if self.mission is not None else ())
+                            if it.command in YAW_ITEMS and math.isfinite(it.param4)}
         self.mission_current = 0
         self.mission_changed = True
         self._gen_is_mission = False

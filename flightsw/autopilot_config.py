@@ -35,10 +35,15 @@ _RANGES = {
     "hil_timeout_s": (0.0, 60.0, False),
     "time_jump_s": (0.0, 3600.0, False),
     "gcs_loss_timeout_s": (1.0, 300.0, False),     # above the 1 s period of GCS heartbeats
+    "offboard_loss_timeout_s": (0.0, 60.0, False),
+    "yaw_p_1_s": (0.0, 10.0, False),
+    "yaw_rate_max_deg_s": (0.0, 180.0, False),
 }
 NAVIGATION = ("truth", "estimator")       # what the controller flies on (issue 11, docs/navigation.md)
 NAV_FAULT_ACTIONS = ("hold", "land")      # what an estimator fault does in flight
-_CHOICES = {"gcs_loss_action": ACTIONS, "navigation": NAVIGATION, "nav_fault_action": NAV_FAULT_ACTIONS}
+OFFBOARD_LOSS_ACTIONS = ("hold", "land", "rtl")   # what a lost offboard stream does (PX4 COM_OBL_RC_ACT)
+_CHOICES = {"gcs_loss_action": ACTIONS, "navigation": NAVIGATION, "nav_fault_action": NAV_FAULT_ACTIONS,
+            "offboard_loss_action": OFFBOARD_LOSS_ACTIONS}
 
 
 @dataclass(frozen=True)
@@ -56,6 +61,10 @@ class AutopilotConfig:
     gcs_loss_action: str = "continue"
     navigation: str = "truth"
     nav_fault_action: str = "land"
+    offboard_loss_timeout_s: float = 1.0
+    offboard_loss_action: str = "hold"
+    yaw_p_1_s: float = 0.4
+    yaw_rate_max_deg_s: float = 15.0
 
     def __post_init__(self):
         for f in fields(self):

@@ -14,6 +14,8 @@ Modes (PX4 custom mode shown to ground stations, MAV_LANDED_STATE):
     LANDED     touched down, still armed (auto-disarm)      AUTO.LAND      ON_GROUND
     RTL        braking, back above home at the altitude     AUTO.RTL       IN_AIR
                it has, then landing there
+    OFFBOARD   following SET_POSITION_TARGET_LOCAL_NED      OFFBOARD       IN_AIR
+               (flightsw/offboard.py)
 
 Events and where they come from:
 
@@ -23,6 +25,8 @@ Events and where they come from:
     HOLD                           NAV_LOITER_UNLIM (17), DO_SET_MODE AUTO.LOITER
     LAND                           NAV_LAND (21), DO_SET_MODE AUTO.LAND
     RTL                            NAV_RETURN_TO_LAUNCH (20), DO_SET_MODE AUTO.RTL
+    OFFBOARD                       DO_SET_MODE OFFBOARD (PX4 main mode 6), only while setpoints
+                                   stream (the autopilot checks that, PX4's rule)
     TAKEOFF_DONE, MISSION_DONE     the trajectory generator (take-off altitude reached, mission
                                    finished without landing: PX4 then loiters)
     TOUCHDOWN                      the land detector (command on the ground, vehicle on the
@@ -51,6 +55,7 @@ class Mode(IntEnum):
     LAND = 5
     LANDED = 6
     RTL = 7
+    OFFBOARD = 8
 
 
 class Event(IntEnum):
@@ -67,14 +72,17 @@ class Event(IntEnum):
     DISARM_TIMEOUT = 10
     RESET = 11
     RTL = 12
+    OFFBOARD = 13
 
 
-ARMED_MODES = frozenset({Mode.ARMED, Mode.TAKEOFF, Mode.MISSION, Mode.HOLD, Mode.LAND, Mode.LANDED, Mode.RTL})
-FLYING_MODES = frozenset({Mode.TAKEOFF, Mode.MISSION, Mode.HOLD, Mode.LAND, Mode.RTL})
+ARMED_MODES = frozenset({Mode.ARMED, Mode.TAKEOFF, Mode.MISSION, Mode.HOLD, Mode.LAND, Mode.LANDED, Mode.RTL,
+                         Mode.OFFBOARD})
+FLYING_MODES = frozenset({Mode.TAKEOFF, Mode.MISSION, Mode.HOLD, Mode.LAND, Mode.RTL, Mode.OFFBOARD})
 GROUND_MODES = frozenset({Mode.DISARMED, Mode.ARMED, Mode.LANDED})
 
 # --- PX4 custom modes: the one table of protocol/px4_modes.py, under the names used here --------
 PX4_MAIN_AUTO = px4.MAIN_AUTO
+PX4_MAIN_OFFBOARD = px4.MAIN_OFFBOARD
 PX4_AUTO_READY = px4.SUB_AUTO_READY
 PX4_AUTO_TAKEOFF = px4.SUB_AUTO_TAKEOFF
 PX4_AUTO_LOITER = px4.SUB_AUTO_LOITER
@@ -92,34 +100,37 @@ LANDED_STATE_IN_AIR = 2
 LANDED_STATE_TAKEOFF = 3
 LANDED_STATE_LANDING = 4
 
-# mode -> (name, PX4 sub mode of AUTO, landed state)
+# mode -> (name, PX4 main mode, PX4 sub mode, landed state)
+_A4 = PX4_MAIN_AUTO
 MODE_INFO = {
-    Mode.DISARMED: ("DISARMED", PX4_AUTO_READY, LANDED_STATE_ON_GROUND),
-    Mode.ARMED: ("ARMED", PX4_AUTO_READY, LANDED_STATE_ON_GROUND),
-    Mode.TAKEOFF: ("TAKEOFF", PX4_AUTO_TAKEOFF, LANDED_STATE_TAKEOFF),
-    Mode.MISSION: ("MISSION", PX4_AUTO_MISSION, LANDED_STATE_IN_AIR),
-    Mode.HOLD: ("HOLD", PX4_AUTO_LOITER, LANDED_STATE_IN_AIR),
-    Mode.LAND: ("LAND", PX4_AUTO_LAND, LANDED_STATE_LANDING),
-    Mode.LANDED: ("LANDED", PX4_AUTO_LAND, LANDED_STATE_ON_GROUND),
-    Mode.RTL: ("RTL", PX4_AUTO_RTL, LANDED_STATE_IN_AIR),
+    Mode.DISARMED: ("DISARMED", _A4, PX4_AUTO_READY, LANDED_STATE_ON_GROUND),
+    Mode.ARMED: ("ARMED", _A4, PX4_AUTO_READY, LANDED_STATE_ON_GROUND),
+    Mode.TAKEOFF: ("TAKEOFF", _A4, PX4_AUTO_TAKEOFF, LANDED_STATE_TAKEOFF),
+    Mode.MISSION: ("MISSION", _A4, PX4_AUTO_MISSION, LANDED_STATE_IN_AIR),
+    Mode.HOLD: ("HOLD", _A4, PX4_AUTO_LOITER, LANDED_STATE_IN_AIR),
+    Mode.LAND: ("LAND", _A4, PX4_AUTO_LAND, LANDED_STATE_LANDING),
+    Mode.LANDED: ("LANDED", _A4, PX4_AUTO_LAND, LANDED_STATE_ON_GROUND),
+    Mode.RTL: ("RTL", _A4, PX4_AUTO_RTL, LANDED_STATE_IN_AIR),
+    Mode.OFFBOARD: ("OFFBOARD", PX4_MAIN_OFFBOARD, 0, LANDED_STATE_IN_AIR),
 }
+del _A4
 
 
 def custom_mode(mode: Mode) -> int:
-    return px4_custom_mode(PX4_MAIN_AUTO, MODE_INFO[mode][1])
+    return px4_custom_mode(MODE_INFO[mode][1], MODE_INFO[mode][2])
 
 
 def px4_mode_name(mode: Mode) -> str:
-    return px4.dotted(PX4_MAIN_AUTO, MODE_INFO[mode][1])
+    return px4.dotted(MODE_INFO[mode][1], MODE_INFO[mode][2])
 
 
 def landed_state(mode: Mode) -> int:
-    return MODE_INFO[mode][2]
+    return MODE_INFO[mode][3]
 
 
 # --- the table ------------------------------------------------------------------------------
-_D, _A, _T, _M, _H, _L, _G, _R = (Mode.DISARMED, Mode.ARMED, Mode.TAKEOFF, Mode.MISSION, Mode.HOLD,
-                                  Mode.LAND, Mode.LANDED, Mode.RTL)
+_D, _A, _T, _M, _H, _L, _G, _R, _O = (Mode.DISARMED, Mode.ARMED, Mode.TAKEOFF, Mode.MISSION, Mode.HOLD,
+                                      Mode.LAND, Mode.LANDED, Mode.RTL, Mode.OFFBOARD)
 E = Event
 TRANSITIONS: dict[tuple[Mode, Event], Mode] = {
     (_D, E.ARM): _A,
@@ -148,13 +159,19 @@ TRANSITIONS: dict[tuple[Mode, Event], Mode] = {
     (_R, E.HOLD): _H, (_R, E.LAND): _L, (_R, E.MISSION): _M, (_R, E.TOUCHDOWN): _G,
     (_R, E.FORCE_DISARM): _D,
 
+    (_O, E.ARM): _O, (_O, E.OFFBOARD): _O,
+    (_O, E.HOLD): _H, (_O, E.LAND): _L, (_O, E.MISSION): _M, (_O, E.RTL): _R, (_O, E.TAKEOFF): _T,
+    (_O, E.FORCE_DISARM): _D,
+
     (_G, E.ARM): _G,
     (_G, E.DISARM): _D, (_G, E.FORCE_DISARM): _D, (_G, E.DISARM_TIMEOUT): _D,
     (_G, E.TAKEOFF): _T, (_G, E.MISSION): _M,
 }
 for _m in Mode:
     TRANSITIONS[(_m, E.RESET)] = _D
-del _m, _D, _A, _T, _M, _H, _L, _G, _R
+for _m in (_A, _T, _M, _H, _L, _G, _R):     # offboard from the ground (armed) and from any flight mode
+    TRANSITIONS[(_m, E.OFFBOARD)] = _O
+del _m, _D, _A, _T, _M, _H, _L, _G, _R, _O
 
 
 def _refusal(mode: Mode, event: Event) -> str:

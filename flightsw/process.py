@@ -352,6 +352,8 @@ class FlightSoftware:
                     self._send_replies(link, self.pp.handle(m))
                 elif t in COMMAND_MSGS:
                     self._send_replies(link, self.ch.handle(m, now, self._hil_fresh))
+                elif t == "SET_POSITION_TARGET_LOCAL_NED":     # offboard setpoints (flightsw/offboard.py)
+                    self.ap.offboard_setpoint(m)
                 elif t == "HEARTBEAT" and m.type == mav.MAV_TYPE_GCS:
                     self.ap.events.extend(self.gcs_watch.heartbeat((idx, src, comp), now))
                 else:

@@ -188,7 +188,9 @@ def test_commands_get_the_proper_results(vehicle):
     proc, gcs, _ = vehicle
     assert gcs.command(31010).result == mav.MAV_RESULT_UNSUPPORTED                 # MAV_CMD_USER_1+
     assert gcs.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, math.nan).result == mav.MAV_RESULT_DENIED
-    assert gcs.command(mav.MAV_CMD_DO_SET_MODE, 1, 6, 0).result == mav.MAV_RESULT_DENIED    # OFFBOARD
+    assert gcs.command(mav.MAV_CMD_DO_SET_MODE, 1, 3, 0).result == mav.MAV_RESULT_DENIED    # POSCTL
+    # OFFBOARD without a setpoint stream (and disarmed): not now, as PX4 answers (issue 13)
+    assert gcs.command(mav.MAV_CMD_DO_SET_MODE, 1, 6, 0).result == mav.MAV_RESULT_TEMPORARILY_REJECTED
     assert gcs.command(mav.MAV_CMD_NAV_LAND).result == mav.MAV_RESULT_TEMPORARILY_REJECTED
     assert gcs.command(mav.MAV_CMD_REQUEST_MESSAGE, 12345).result == mav.MAV_RESULT_DENIED
     assert gcs.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 0).result == mav.MAV_RESULT_ACCEPTED  # already

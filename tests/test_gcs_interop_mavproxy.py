@@ -20,9 +20,7 @@ import time
 
 from pymavlink import mavutil
 
-from protocol.links import open_link
-from protocol.px4_modes import split_custom_mode
-from test_gcs_support import BIN, ROOT, free_udp_port, sim_fsw_stack
+from test_gcs_support import BIN, ROOT, Watch, free_udp_port, sim_fsw_stack
 
 WPL = ROOT / "missions" / "hop_home_row.waypoints"
 MAVPROXY = BIN / "mavproxy.py"
@@ -78,38 +76,6 @@ class MavProxy:
         while not self.lines.empty():
             self.out.append(self.lines.get())
         return any("Unloading module wp" in line for line in self.out)
-
-
-class Watch:
-    """The test's own view of the vehicle on a second ground-station link."""
-
-    def __init__(self, port: int):
-        self.link = open_link(f"udpin:127.0.0.1:{port}")
-        self.modes: list[tuple[int, int]] = []
-        self.reached: list[int] = []
-        self.pos = None
-        self.armed = False
-
-    def poll(self):
-        for m in self.link.recv(0.05):
-            t = m.get_type()
-            if t == "HEARTBEAT" and m.get_srcComponent() == 1:
-                mode = split_custom_mode(m.custom_mode)
-                if not self.modes or self.modes[-1] != mode:
-                    self.modes.append(mode)
-                self.armed = bool(m.base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
-            elif t == "MISSION_ITEM_REACHED":
-                self.reached.append(m.seq)
-            elif t == "LOCAL_POSITION_NED":
-                self.pos = (m.x, m.y, m.z)
-
-    def until(self, what, pred, timeout=40.0):
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            self.poll()
-            if pred(self):
-                return
-        raise AssertionError(f"vehicle never {what}: modes {self.modes}, reached {self.reached}, at {self.pos}")
 
 
 def test_mavproxy_loads_lists_saves_and_flies_a_wpl_file_with_a_home_row(tmp_path):

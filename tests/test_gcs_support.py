@@ -18,6 +18,9 @@ from pathlib import Path
 from sitl.processes import free_port as free_tcp_port
 from sitl.processes import free_udp_port
 
+from protocol.links import open_link
+from protocol.px4_modes import split_custom_mode
+
 ROOT = Path(__file__).resolve().parent.parent
 PY = sys.executable
 BIN = Path(sys.executable).parent
@@ -186,3 +189,43 @@ def sim_fsw_stack(logs: Path, *, speed: float = 1.0, udp: bool = False, vehicle:
             _stop(p)
         for f in files:
             f.close()
+
+
+class Watch:
+    """A test's own view of the vehicle on a ground-station link of its own (`vamex-fsw --gcs
+    udpout:127.0.0.1:PORT` in fsw_args): modes, items reached, position, speed, yaw, STATUSTEXT."""
+
+    def __init__(self, port: int):
+        self.link = open_link(f"udpin:127.0.0.1:{port}")
+        self.modes: list[tuple[int, int]] = []      # PX4 (main, sub) as they changed
+        self.reached: list[int] = []
+        self.pos = self.yaw = self.speed = None
+        self.armed = False
+        self.texts: list[str] = []
+
+    def poll(self):
+        for m in self.link.recv(0.05):
+            t = m.get_type()
+            if t == "HEARTBEAT" and m.get_srcComponent() == 1:
+                mode = split_custom_mode(m.custom_mode)
+                if not self.modes or self.modes[-1] != mode:
+                    self.modes.append(mode)
+                self.armed = bool(m.base_mode & 128)         # MAV_MODE_FLAG_SAFETY_ARMED
+            elif t == "MISSION_ITEM_REACHED":
+                self.reached.append(m.seq)
+            elif t == "LOCAL_POSITION_NED":
+                self.pos = (m.x, m.y, m.z)
+                self.speed = (m.vx ** 2 + m.vy ** 2 + m.vz ** 2) ** 0.5
+            elif t == "ATTITUDE":
+                self.yaw = m.yaw
+            elif t == "STATUSTEXT":
+                self.texts.append(m.text)
+
+    def until(self, what, pred, timeout=40.0):
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            self.poll()
+            if pred(self):
+                return
+        raise AssertionError(f"vehicle never {what}: modes {self.modes}, reached {self.reached}, at {self.pos}, "
+                             f"yaw {self.yaw}, texts {self.texts[-5:]}")

@@ -23,7 +23,10 @@ Commands: COMPONENT_ARM_DISARM (400; param2 = 21196 forces a disarm in flight), 
 read as AMSL when within 1 km of home's altitude (PX4's meaning; home is at -4906 m, so the two
 cannot be confused), else as metres above home (ArduPilot's/MAVProxy's); NaN = MIS_TAKEOFF_ALT;
 COMMAND_INT: by its frame), NAV_LAND (21, here), NAV_LOITER_UNLIM (17, hold here), NAV_RETURN_TO_LAUNCH (20), DO_SET_MODE
-(176: PX4 custom modes AUTO.MISSION, AUTO.LOITER, AUTO.LAND, AUTO.TAKEOFF, AUTO.RTL), DO_SET_MISSION_CURRENT
+(176: PX4 custom modes AUTO.MISSION, AUTO.LOITER, AUTO.LAND, AUTO.TAKEOFF, AUTO.RTL, OFFBOARD: the
+last only while SET_POSITION_TARGET_LOCAL_NED streams, else TEMPORARILY_REJECTED as PX4),
+CONDITION_YAW (115: param1 heading deg, param2 rate deg/s (0 = FSW_YAWR_MAX), param3 direction
+(ignored: the shortest way), param4 0 absolute / 1 relative; in flight, not in OFFBOARD), DO_SET_MISSION_CURRENT
 (224), SET_MESSAGE_INTERVAL (511), GET_MESSAGE_INTERVAL (510), REQUEST_MESSAGE (512),
 REQUEST_AUTOPILOT_CAPABILITIES (520).
 """
@@ -154,6 +157,10 @@ class CommandHandler:
             return ap.hold()[0], []
         if command == CMD.MAV_CMD_NAV_RETURN_TO_LAUNCH:
             return ap.rtl()[0], []
+        if command == CMD.MAV_CMD_CONDITION_YAW:
+            if p[3] not in (0.0, 1.0):
+                return self._refuse(DENIED, command, f"param4 {p[3]:g}: 0 absolute, 1 relative")
+            return ap.condition_yaw(p[0], p[1], p[3] == 1.0)[0], []
         if command == CMD.MAV_CMD_DO_SET_MODE:
             return self._set_mode(p[0], p[1], hil_fresh, p[2])
         if command == CMD.MAV_CMD_DO_SET_MISSION_CURRENT:
@@ -218,8 +225,10 @@ class CommandHandler:
             return self._refuse(DENIED, command, "only PX4 custom modes (base mode bit 1)")
         main, sub = int(main), int(sub)
         ap = self.ap
+        if main == M.PX4_MAIN_OFFBOARD:
+            return ap.offboard()[0], []
         if main != M.PX4_MAIN_AUTO:
-            return self._refuse(DENIED, command, f"PX4 main mode {main} not available (AUTO only)")
+            return self._refuse(DENIED, command, f"PX4 main mode {main} not available (AUTO and OFFBOARD only)")
         if sub == M.PX4_AUTO_MISSION:
             return ap.start_mission(None)[0], []
         if sub == M.PX4_AUTO_LOITER:

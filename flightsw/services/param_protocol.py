@@ -129,7 +129,14 @@ PARAMS: tuple[ParamDef, ...] = tuple(
        ParamDef("NAV_MODE", "a", ("navigation",), None, "choice", 0, 1, ground_only=True, choices=NAVIGATION,
                 doc="controller input: 0 simulator truth, 1 own estimator (issue 11)"),
        ParamDef("NAV_FAULT_ACT", "a", ("nav_fault_action",), None, "choice", 1, 3, choices=("", "hold", "", "land"),
-                doc="estimator-fault failsafe in flight: 1 hold, 3 land (NAV_DLL_ACT numbers)")]
+                doc="estimator-fault failsafe in flight: 1 hold, 3 land (NAV_DLL_ACT numbers)"),
+       _f("COM_OF_LOSS_T", "a", ("offboard_loss_timeout_s",), 0.0, 60.0, True,
+          doc="offboard setpoints lost after [s] (simulated time)"),
+       ParamDef("COM_OBL_RC_ACT", "a", ("offboard_loss_action",), None, "choice", 3, 5,
+                choices=("", "", "", "rtl", "land", "hold"),
+                doc="offboard-loss failsafe: 3 return, 4 land, 5 hold (PX4 numbers; 0-2 need sticks)"),
+       _f("FSW_YAW_P", "a", ("yaw_p_1_s",), 0.0, 10.0, True, doc="heading loop gain into eq. (95) [1/s]"),
+       _f("FSW_YAWR_MAX", "a", ("yaw_rate_max_deg_s",), 0.0, 180.0, True, doc="heading loop rate limit [deg/s]")]
 )
 assert all(len(p.name) <= 16 for p in PARAMS)
 assert len({p.name for p in PARAMS}) == len(PARAMS)
