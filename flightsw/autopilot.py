@@ -893,31 +893,25 @@ class Autopilot:
             self._ops.append(("mission", start, from_ground))
         return res, why
 
-    def hold(self) -> tuple[int, str]:
-        if self.mode == Mode.HOLD:
-            return ACCEPTED, "already holding"
-        res, why = self._command(Event.HOLD)
+    def _switch(self, mode: Mode, event: Event, already: str) -> tuple[int, str]:
+        """A mode change whose pilot command follows at the next control step (op = the event's name)."""
+        if self.mode == mode:
+            return ACCEPTED, already
+        res, why = self._command(event)
         if res == ACCEPTED:
-            self._ops.append(("hold",))
+            self._ops.append((event.name.lower(),))
         return res, why
 
+    def hold(self) -> tuple[int, str]:
+        return self._switch(Mode.HOLD, Event.HOLD, "already holding")
+
     def land(self) -> tuple[int, str]:
-        if self.mode == Mode.LAND:
-            return ACCEPTED, "already landing"
-        res, why = self._command(Event.LAND)
-        if res == ACCEPTED:
-            self._ops.append(("land",))
-        return res, why
+        return self._switch(Mode.LAND, Event.LAND, "already landing")
 
     def rtl(self) -> tuple[int, str]:
         """Return to launch (PX4 AUTO.RTL): brake, fly level to above home at the height it has
         (ours: no climb to a return altitude, the balloon is above), land there (docs/missions.md)."""
-        if self.mode == Mode.RTL:
-            return ACCEPTED, "already returning"
-        res, why = self._command(Event.RTL)
-        if res == ACCEPTED:
-            self._ops.append(("rtl",))
-        return res, why
+        return self._switch(Mode.RTL, Event.RTL, "already returning")
 
     def set_current(self, seq: int) -> tuple[int, str]:
         """MISSION_SET_CURRENT / DO_SET_MISSION_CURRENT: fly on from item seq."""
