@@ -4,8 +4,9 @@ against the real vamex-fsw and vamex-sim over UDP (issue 13, item 1).
 MAVProxy loads a QGC WPL 110 file whose line 0 is the usual home row (`wp load`), lists and saves
 it back (`wp list`, `wp save`: the saved file must be the loaded one byte for byte), arms (`arm
 throttle`), disarms (`disarm`) and arms again, starts the mission, holds, skips an item (`wp set
-3`), goes on and returns to launch, where it lands and disarms itself. A second UDP ground-station link of vamex-fsw lets the test watch the
-vehicle (HEARTBEAT modes, MISSION_ITEM_REACHED, LOCAL_POSITION_NED).
+3`), goes on and returns to launch, where it lands and disarms itself. A second UDP
+ground-station link of vamex-fsw lets the test watch the vehicle (HEARTBEAT modes,
+MISSION_ITEM_REACHED, LOCAL_POSITION_NED).
 
 Modes: MAVProxy 1.8.75's `mode NAME` fails inside MAVProxy against any PX4 autopilot (it hands
 pymavlink's px4_map tuple to set_mode: "ERROR in command ['MISSION']: required argument is not a
