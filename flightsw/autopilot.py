@@ -484,6 +484,8 @@ class Autopilot:
         if mode == Mode.OFFBOARD:
             self.r_c[:], self.v_c[:] = self._shaper.step(self._sp, dt_us * 1e-6)
             self._fly(dt_us)
+            if self.r_c[2] >= self.limits.ground_z_m:     # commanded onto the ground: as PX4 detects
+                self._land_detector(dt_us)                  # a landing in any mode (then COM_DISARM_LAND)
             return
         gen = self.gen
         out = gen.step_us(dt_us)

@@ -15,7 +15,7 @@ Modes (PX4 custom mode shown to ground stations, MAV_LANDED_STATE):
     RTL        braking, back above home at the altitude     AUTO.RTL       IN_AIR
                it has, then landing there
     OFFBOARD   following SET_POSITION_TARGET_LOCAL_NED      OFFBOARD       IN_AIR
-               (flightsw/offboard.py)
+               (flightsw/offboard.py); a setpoint on the ground ends in touchdown
 
 Events and where they come from:
 
@@ -159,7 +159,7 @@ TRANSITIONS: dict[tuple[Mode, Event], Mode] = {
     (_R, E.HOLD): _H, (_R, E.LAND): _L, (_R, E.MISSION): _M, (_R, E.TOUCHDOWN): _G,
     (_R, E.FORCE_DISARM): _D,
 
-    (_O, E.ARM): _O, (_O, E.OFFBOARD): _O,
+    (_O, E.ARM): _O, (_O, E.OFFBOARD): _O, (_O, E.TOUCHDOWN): _G,
     (_O, E.HOLD): _H, (_O, E.LAND): _L, (_O, E.MISSION): _M, (_O, E.RTL): _R, (_O, E.TAKEOFF): _T,
     (_O, E.FORCE_DISARM): _D,
 

@@ -187,3 +187,26 @@ def test_waypoint_yaw_and_condition_yaw_reach_the_yaw_loop():
     assert rig.long(mav.MAV_CMD_CONDITION_YAW, 30.0, 0, 1, 1)[0] == ACCEPTED          # relative: -30
     rig.fly(12.0)
     assert abs(math.degrees(rig.ap.yaw) + 30.0) < 2.0
+
+
+def test_a_setpoint_on_the_ground_lands_and_the_vehicle_disarms_as_after_a_landing():
+    rig = CmdRig()
+    ap = rig.ap
+    rig.fly(0.1)
+    rig.long(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    up = sp_msg(mask=1 | 2 | 8 | 16 | 32 | 448 | 1024 | 2048, z=-2)
+    down = sp_msg(mask=1 | 2 | 8 | 16 | 32 | 448 | 1024 | 2048, z=0.0)     # below the resting height
+    ap.offboard_setpoint(up)
+    assert rig.long(mav.MAV_CMD_DO_SET_MODE, 1, 6, 0)[0] == ACCEPTED
+    for _ in range(40):
+        ap.offboard_setpoint(up)
+        rig.fly(0.25)
+    assert ap.mode == Mode.OFFBOARD and abs(rig.sim.x[2] + 2.0) < 0.05
+    for _ in range(60):
+        ap.offboard_setpoint(down)
+        rig.fly(0.25)
+        if ap.mode != Mode.OFFBOARD:
+            break
+    assert ap.mode == Mode.LANDED and abs(rig.sim.x[2] + 0.2) < CFG.land_detect_height_m
+    rig.fly(CFG.disarm_after_landing_s + 0.5)
+    assert ap.mode == Mode.DISARMED and abs(rig.sim.x[2] + 0.2) < 0.02   # on its legs
