@@ -66,6 +66,8 @@ _covers(f"{HERE}::test_sim_and_fsw_flags_in_one_flight", "vamex-fsw",
         "--vehicle-id --sim --gcs --rate --mission --autostart --augmentation --controller --config --stats")
 _covers(f"{HERE}::test_fsw_quiet_and_duration", "vamex-fsw", "--quiet --duration")
 _covers("test_codec_paths.py::test_compiled_and_codec_paths_fly_the_same", "vamex-fsw", "--codec")
+_covers("test_gcs_foxglove.py::test_monitor_serves_the_flight_live_over_the_foxglove_websocket_protocol",
+        "vamex-gcs", "--foxglove --foxglove-host --vehicle-file", "monitor")
 _covers("test_codec_paths.py::test_compiled_and_codec_paths_fly_the_same", "vamex-sim", "--codec")
 _covers("test_e2e_estimator.py::test_the_hop_flown_on_the_estimate_over_udp", "vamex-fsw", "--navigation")
 _covers("test_e2e_estimator.py::test_nav_and_balloon_files_are_read", "vamex-fsw", "--nav-config --balloon-estimator")

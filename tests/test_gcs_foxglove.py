@@ -26,7 +26,7 @@ from protocol.rotation import quat_from_euler
 from protocol.tlog import TlogWriter, read_tlog
 from sitl.processes import free_port
 
-from test_gcs_support import ENV, GCS, mock_vehicle_process, new_bus, run_gcs
+from test_gcs_support import ENV, GCS, ROOT, mock_vehicle_process, new_bus, run_gcs
 
 SUBPROTOCOLS = ["foxglove.sdk.v1", "foxglove.websocket.v1"]
 SCHEMAS = {"/tf": ("foxglove.FrameTransform", "protobuf"), "/scene": ("foxglove.SceneUpdate", "protobuf"),
@@ -206,23 +206,31 @@ def _proto_decoders(channels):
 def test_monitor_serves_the_flight_live_over_the_foxglove_websocket_protocol(tmp_path):
     """A client of the Foxglove WebSocket protocol gets serverInfo, the advertisement of every channel
     with its schema, and, once subscribed, messages that decode with those schemas; the same as
-    the export of the tlog recorded in the same run."""
+    the export of the tlog recorded in the same run. --foxglove-host: the server listens on
+    127.0.0.2 (loopback, not the default address); --vehicle-file: the balloon of that file."""
     bus = new_bus()
     port = free_port()
     tlog = tmp_path / "live.tlog"
+    vehicle = tmp_path / "big_balloon.toml"
+    text = (ROOT / "vehicles" / "vamex_hexrotor.toml").read_text()
+    assert "volume_m3 = 5.51 " in text
+    vehicle.write_text(text.replace("volume_m3 = 5.51 ", "volume_m3 = 8.0 "))
     with mock_vehicle_process(bus.vehicle_url, speed=5.0):
         mon = subprocess.Popen(GCS + ["--connect", bus.gcs_url, "--timeout", "10", "--tlog", str(tlog), "monitor",
-                                      "--foxglove", str(port)],
+                                      "--foxglove", str(port), "--foxglove-host", "127.0.0.2",
+                                      "--vehicle-file", str(vehicle)],
                                env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         try:
             ws = None
             deadline = time.monotonic() + 20
             while ws is None:
                 try:
-                    ws = connect(f"ws://127.0.0.1:{port}", subprotocols=SUBPROTOCOLS, open_timeout=2)
+                    ws = connect(f"ws://127.0.0.2:{port}", subprotocols=SUBPROTOCOLS, open_timeout=2)
                 except OSError:
                     assert time.monotonic() < deadline and mon.poll() is None, mon.communicate()
                     time.sleep(0.2)
+            with pytest.raises(OSError):         # not on the default address
+                connect(f"ws://127.0.0.1:{port}", subprotocols=SUBPROTOCOLS, open_timeout=2)
             with ws:
                 assert ws.subprotocol == "foxglove.sdk.v1"
                 info = json.loads(ws.recv(timeout=5))
@@ -256,11 +264,13 @@ def test_monitor_serves_the_flight_live_over_the_foxglove_websocket_protocol(tmp
                 mon.kill()
                 mon.communicate()
     assert mon.returncode == 0, err
-    assert f"open connection ws://127.0.0.1:{port}" in err
+    assert f"open connection ws://127.0.0.2:{port}" in err
     assert set(got) == set(SCHEMAS), {t: len(v) for t, v in got.items()}
     assert all(len(got[t]) >= 5 for t in ("/tf", "/scene", "/rope", "/setpoint")), {t: len(v) for t, v in got.items()}
     balloon = [e for _, s in got["/scene"] for e in s.entities if e.id == "balloon"]
-    assert balloon and all(e.spheres[0].size.x > 2.0 for e in balloon)
+    diameter = load_geometry(vehicle).balloon_diameter_m
+    assert abs(math.pi / 6 * diameter ** 3 - 8.0) < 1e-9
+    assert balloon and all(e.spheres[0].size.x == diameter for e in balloon)
     # the same messages as the export of the tlog the monitor recorded meanwhile
     r = run_gcs("export", tlog, tmp_path / "live.mcap")
     assert r.returncode == 0, r.output
