@@ -34,8 +34,10 @@ def _interrupt(_signum, _frame) -> None:
 
 
 def fly_one(mode: str, mission: Path, out: Path, rate: float, speed: float, vehicle_id: int,
-            timeout_s: float, extra_fsw: list[str] | None = None, sim_link: str = "udp") -> dict:
-    """One flight of separate processes; returns the claim figures and the process summaries."""
+            timeout_s: float, extra_fsw: list[str] | None = None, sim_link: str = "udp",
+            extra_sim: list[str] | None = None) -> dict:
+    """One flight of separate processes; returns the claim figures and the process summaries.
+    extra_sim / extra_fsw: more flags for vamex-sim / vamex-fsw (vamex-campaign replay --processes)."""
     run_dir = out / mode
     run_dir.mkdir(parents=True, exist_ok=True)
     bus = Bus.new(vehicle_id)
@@ -50,7 +52,8 @@ def fly_one(mode: str, mission: Path, out: Path, rate: float, speed: float, vehi
         procs.start("sim", console("vamex-sim") + [
             "--vehicle-id", str(vehicle_id), "--connect", sim_url, "--rate", str(rate),
             "--speed", str(speed), "--truth-log", str(run_dir / "truth.npz"),
-            "--summary-json", str(run_dir / "sim_summary.json"), "--progress", "0", "--wait", "60"])
+            "--summary-json", str(run_dir / "sim_summary.json"), "--progress", "0", "--wait", "60"]
+            + (extra_sim or []))
         procs.start("fsw", console("vamex-fsw") + [
             "--vehicle-id", str(vehicle_id), "--sim", fsw_sim_url, "--gcs", bus.fsw_gcs,
             "--rate", str(rate), "--augmentation", mode, "--quiet"] + (extra_fsw or []))

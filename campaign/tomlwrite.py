@@ -1,0 +1,51 @@
+"""Write a parsed TOML tree back as TOML (the dispersed vehicle file that load_vehicle and vamex-sim read).
+
+Enough for our parameter files: tables, numbers, booleans, strings and (nested) lists. The
+standard library reads TOML but does not write it; one small writer beats a dependency.
+"""
+from __future__ import annotations
+
+import json
+import math
+
+
+def _value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        if math.isnan(v):
+            return "nan"
+        if math.isinf(v):
+            return "inf" if v > 0 else "-inf"
+        return repr(v)              # shortest round-trip form: the file reads back bit-identical
+    if isinstance(v, str):
+        return json.dumps(v)        # a TOML basic string: JSON's escapes are TOML's
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_value(x) for x in v) + "]"
+    raise TypeError(f"cannot write {type(v).__name__} {v!r} as TOML")
+
+
+def _key(k: str) -> str:
+    return k if k.replace("_", "").replace("-", "").isalnum() else json.dumps(k)
+
+
+def dumps(tree: dict) -> str:
+    """The TOML text of tree (a dict of dicts and values, as tomllib returns it)."""
+    lines: list[str] = []
+
+    def table(node: dict, prefix: tuple[str, ...]):
+        scalars = [(k, v) for k, v in node.items() if not isinstance(v, dict)]
+        tables = [(k, v) for k, v in node.items() if isinstance(v, dict)]
+        if prefix and (scalars or not tables):
+            lines.append(f"[{'.'.join(_key(p) for p in prefix)}]")
+        for k, v in scalars:
+            lines.append(f"{_key(k)} = {_value(v)}")
+        if scalars:
+            lines.append("")
+        for k, v in tables:
+            table(v, prefix + (k,))
+
+    table(tree, ())
+    return "\n".join(lines).rstrip() + "\n"
