@@ -125,8 +125,8 @@ class CampaignSpec:
                 seed = flight_seed(self.seed, s)
                 for mode in self.configurations:
                     out.append({"id": f"{mode}-p{p:02d}-s{s:05d}", "index": len(out), "mode": mode,
-                                "point": p, "sweep": label, "sample": s, "seed": seed,
-                                "inputs": {**draws[s], **point}})
+                                "point": p, "sweep": label, "swept": point, "sample": s,
+                                "seed": seed, "inputs": {**draws[s], **point}})
         return out
 
 
