@@ -34,7 +34,7 @@ def cmd_run(args) -> int:
         return 2
     try:
         s = run_campaign(spec, out, scheduler=args.scheduler, workers=args.workers, resume=args.resume,
-                         batch_size=args.batch_size, progress=not args.no_progress)
+                         batch_size=args.batch_size, progress=not args.no_progress, close_local=False)
     except KeyboardInterrupt:
         print(f"vamex-campaign: interrupted; every finished batch is stored in {out}.parts/: "
               f"finish with vamex-campaign run {args.campaign} --out {out} --resume", file=sys.stderr)

@@ -128,9 +128,10 @@ _warm = False
 
 
 def warm_once() -> float:
-    """Compile or load the numba code once per worker process, one process per machine at a time:
-    a file lock in the numba cache directory (protocol/jitcache.py keys it on the checkout and the
-    sources) lets the first worker of a cold cache compile while the others wait and then load."""
+    """Load the numba code once per worker process. With a cold cache (no stamp of
+    sitl.warm_cache or of an earlier worker in the cache directory, which protocol/jitcache.py
+    keys on the checkout and the sources) the first worker of a machine compiles under a file
+    lock while the others wait, then load what it wrote; with a warm one all load at once."""
     global _warm
     if _warm:
         return 0.0
@@ -138,12 +139,17 @@ def warm_once() -> float:
     t0 = time.perf_counter()
     cache = Path(os.environ.get("NUMBA_CACHE_DIR") or tempfile.gettempdir())
     cache.mkdir(parents=True, exist_ok=True)
-    with open(cache / "campaign-warm.lock", "w") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)
-        try:
-            run(RunConfig(t_end_s=0.05, control_rate_hz=250.0))
-        finally:
-            fcntl.flock(lock, fcntl.LOCK_UN)
+    stamps = (cache / "warm.ok", cache / "campaign-warm.ok")
+    if any(s.exists() for s in stamps):
+        run(RunConfig(t_end_s=0.05, control_rate_hz=250.0))
+    else:
+        with open(cache / "campaign-warm.lock", "w") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)
+            try:
+                run(RunConfig(t_end_s=0.05, control_rate_hz=250.0))
+                stamps[1].write_text("compiled by a campaign worker\n")
+            finally:
+                fcntl.flock(lock, fcntl.LOCK_UN)
     _warm = True
     return time.perf_counter() - t0
 
