@@ -60,7 +60,7 @@ def run_meta(spec: CampaignSpec) -> dict:
     return {"digest": spec.digest(), "campaign": spec.name, "files": spec.files(),
             "mission_name": spec.mission.name, "control_rate_hz": spec.control_rate_hz,
             "t_end_s": spec.t_end_s, "navigation": spec.navigation, "log_rate_hz": spec.log_rate_hz,
-            "gamma_record_hz": spec.gamma_record_hz, "wind": spec.wind}
+            "gamma_record_hz": spec.gamma_record_hz, "wind": spec.wind, "scenario": spec.scenario_dict}
 
 
 def make_row(run_: dict, flight: dict, result: dict, input_types: dict) -> dict:

@@ -20,6 +20,7 @@ import numpy as np
 
 from protocol.tomlfile import read_toml
 from simulator.params import ParameterError, load_vehicle
+from simulator.scenario import Scenario
 from sitl.closed_loop import RunConfig, run
 from sitl.results import NEVER_EXCEED_GAMMA_DEG, SETTLED_EP_M, SETTLED_GAMMA_SPAN_DEG, claim_figures
 from flightsw.control.controller_params import load_controller_params
@@ -88,16 +89,22 @@ def resolve(run_: dict, flight: dict, files: Files) -> tuple[RunConfig, dict, Pa
     """The flight's RunConfig, its dispersed vehicle tree and the path of its vehicle file."""
     inputs = dict(flight["inputs"])
     tree, wind, opts, scen = I.apply(inputs, files.vehicle_tree, run_["wind"])
-    if scen:
-        raise I.InputError(f"scenario inputs {sorted(scen)}: this tree has no wind scenarios")
-    if "wind.seed" not in inputs:            # the flight's own seed drives its turbulence ...
+    scenario = None
+    if run_.get("scenario") is not None:     # a wind scenario replaces the WindConfig wind
+        base = Scenario.from_dict(run_["scenario"])
+        if base.turbulence is not None and "turbulence.seed" not in scen:
+            scen["turbulence.seed"] = int(flight["seed"])      # the flight's own seed drives its turbulence ...
+        scenario = base.with_overrides(scen)
+    elif scen:
+        raise I.InputError(f"scenario inputs {sorted(scen)}: the campaign flies no scenario")
+    if "wind.seed" not in inputs:            # ... (also the WindConfig's Dryden) ...
         wind["seed"] = int(flight["seed"])
     vehicle = files.dir / f"vehicle-{os.getpid()}.toml"
     vehicle.write_text(dumps(tree))
     cfg = RunConfig(mode=flight["mode"], control_rate_hz=run_["control_rate_hz"], t_end_s=run_["t_end_s"],
                     log_rate_hz=run_["log_rate_hz"], mission=files.paths["mission"], vehicle=vehicle,
-                    autopilot=files.paths["autopilot"], wind=I.wind_config(wind),
-                    navigation=run_["navigation"],
+                    autopilot=files.paths["autopilot"], wind=None if scenario else I.wind_config(wind),
+                    scenario=scenario, navigation=run_["navigation"],
                     sensor_seed=int(opts.get("sensor_seed", flight["seed"])))   # ... and its sensors
     return cfg, tree, vehicle
 

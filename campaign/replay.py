@@ -10,6 +10,7 @@ import pyarrow.compute as pc
 from .flight import FIGURES, Files, fly, resolve
 from .inputs import WIND_FIELDS
 from .store import StoreError, read_results
+from .tomlwrite import dumps
 
 # the inputs that vamex-sim and vamex-fsw take from files and flags (campaign.inputs names)
 PROCESS_WIND = {"steady_n_m_s", "steady_e_m_s", "steady_d_m_s", "turbulence", "seed"}
@@ -42,19 +43,17 @@ def replay_in_process(row: dict) -> dict:
 def process_refusals(run_: dict, flight: dict) -> list[str]:
     """The inputs and settings of this flight that vamex-sim / vamex-fsw cannot be given."""
     bad = []
-    base = json.loads(json.dumps(run_["wind"]))
+    base = run_["wind"]
     from simulator.wind import WindConfig
     from .inputs import wind_dict
     default = wind_dict(WindConfig())
     for f in ("sigma_m_s", "length_m", "reference_airspeed_m_s"):
-        if base[f] != default[f]:
+        if run_.get("scenario") is None and base[f] != default[f]:
             bad.append(f"wind.{f} (the campaign's base wind; vamex-sim has no flag for it)")
     for name in flight["inputs"]:
         prefix, _, rest = name.partition(".")
         if prefix == "wind" and rest in WIND_FIELDS and rest not in PROCESS_WIND:
             bad.append(f"{name} (vamex-sim takes only --wind N,E,D, --turbulence and --seed)")
-        if prefix == "scenario":
-            bad.append(f"{name} (no scenarios in this tree)")
     return bad
 
 
@@ -73,11 +72,18 @@ def replay_processes(row: dict, out_dir: Path | None = None, timeout_s: float = 
     out.mkdir(parents=True, exist_ok=True)
     veh = out / "vehicle.toml"
     veh.write_text(vehicle.read_text())
-    w = cfg.wind
-    extra_sim = ["--vehicle", str(veh), "--wind=" + ",".join(repr(float(c)) for c in w.steady_ned_m_s),
-                 "--seed", str(w.seed), "--sensor-seed", str(cfg.sensor_seed)]
-    if w.turbulence:
-        extra_sim.append("--turbulence")
+    extra_sim = ["--vehicle", str(veh), "--sensor-seed", str(cfg.sensor_seed)]
+    if cfg.scenario is not None:             # the dispersed scenario as its own file
+        sc_file = out / "scenario.toml"
+        sc_file.write_text(dumps(cfg.scenario.to_dict()))
+        extra_sim += ["--scenario", str(sc_file)]
+        if cfg.scenario.turbulence is not None:     # --seed overrides turbulence.seed: give it the same
+            extra_sim += ["--seed", str(cfg.scenario.turbulence.seed)]
+    else:
+        w = cfg.wind
+        extra_sim += ["--wind=" + ",".join(repr(float(c)) for c in w.steady_ned_m_s), "--seed", str(w.seed)]
+        if w.turbulence:
+            extra_sim.append("--turbulence")
     extra_fsw = ["--navigation", cfg.navigation, "--controller", str(files.paths["controller"]),
                  "--config", str(files.paths["autopilot"])]
     r = fly_one(cfg.mode, files.paths["mission"], out, cfg.control_rate_hz, 0.0, 1, timeout_s,

@@ -80,6 +80,7 @@ class CampaignSpec:
     gamma_record_hz: float
     batch_size: int | None
     wind: dict
+    scenario_dict: dict | None = None                  # the scenario's Scenario.to_dict()
     dispersions: dict = field(default_factory=dict)    # name -> Distribution
     sweeps: tuple[Sweep, ...] = ()
 
@@ -109,7 +110,7 @@ class CampaignSpec:
         parts written by another campaign."""
         d = {k: getattr(self, k) for k in ("name", "configurations", "samples", "seed", "sampling",
                                            "control_rate_hz", "t_end_s", "navigation", "log_rate_hz",
-                                           "gamma_record_hz", "wind")}
+                                           "gamma_record_hz", "wind", "scenario_dict")}
         d["dispersions"] = {k: repr(v) for k, v in self.dispersions.items()}
         d["sweeps"] = [repr(s) for s in self.sweeps]
         d["files"] = self.files()
@@ -270,8 +271,15 @@ def load_campaign(path: str | Path) -> CampaignSpec:
     if batch is not None:
         batch = r.integer(c, "batch_size", "campaign.batch_size", minimum=1)
     scenario = r.file(c, "scenario", "campaign.scenario", None)
+    scenario_dict = None
     if scenario is not None:
-        r.fail("campaign.scenario", "wind scenarios need simulator.scenario, which this tree does not have yet")
+        from simulator.scenario import load_scenario
+        try:
+            scenario_dict = load_scenario(scenario).to_dict()
+        except ValueError as e:
+            r.fail("campaign.scenario", str(e))
+        if "wind" in r.tree:
+            r.fail("wind", "the campaign flies a scenario (campaign.scenario): its wind is the scenario's")
     spec = dict(
         path=path, name=name,
         mission=r.file(c, "mission", "campaign.mission", DIGITAL8),
@@ -306,7 +314,7 @@ def load_campaign(path: str | Path) -> CampaignSpec:
     dispersions = {}
     for name, d in disp_raw.items():
         try:
-            nominal = I.nominal(name, vehicle_tree, wind, None)
+            nominal = I.nominal(name, vehicle_tree, wind, scenario_dict)
         except I.InputError as e:
             r.fail(f"dispersion.{json.dumps(name)}", str(e))
         dispersions[name] = _distribution(r, name, d, nominal)
@@ -329,7 +337,7 @@ def load_campaign(path: str | Path) -> CampaignSpec:
         for name, values in axes.items():
             full = f"{key}.axes.{json.dumps(name)}"
             try:
-                I.nominal(name, vehicle_tree, wind, None)
+                I.nominal(name, vehicle_tree, wind, scenario_dict)
             except I.InputError as e:
                 r.fail(full, str(e))
             if name in dispersions:
@@ -338,7 +346,7 @@ def load_campaign(path: str | Path) -> CampaignSpec:
                 r.fail(full, f"expected a non-empty list of values, got {values!r}")
             ax.append((name, tuple(values)))
         sweeps.append(Sweep(str(label), tuple(ax)))
-    cs = CampaignSpec(wind=wind, dispersions=dispersions, sweeps=tuple(sweeps), **spec)
+    cs = CampaignSpec(wind=wind, scenario_dict=scenario_dict, dispersions=dispersions, sweeps=tuple(sweeps), **spec)
     _check_values(r, cs, vehicle_tree)
     return cs
 
@@ -351,9 +359,16 @@ def _check_values(r: _Reader, cs: CampaignSpec, vehicle_tree: dict) -> None:
         for n, vs in s.axes:
             probes[n] = list(vs)
     for n, vs in probes.items():
+        where = f"dispersion.{json.dumps(n)}" if n in cs.dispersions else "sweep"
+        if cs.scenario_dict is not None and n.startswith("wind."):
+            r.fail(where, f"{n}: the campaign flies a scenario; disperse its wind as scenario.<key>")
         for v in vs:
             try:
-                I.apply({n: v}, vehicle_tree, cs.wind)
-            except I.InputError as e:
-                where = f"dispersion.{json.dumps(n)}" if n in cs.dispersions else "sweep"
+                _, _, _, scen = I.apply({n: v}, vehicle_tree, cs.wind)
+                if scen:
+                    if cs.scenario_dict is None:
+                        raise I.InputError(f"{n}: the campaign flies no scenario (campaign.scenario)")
+                    from simulator.scenario import Scenario
+                    Scenario.from_dict(cs.scenario_dict).with_overrides(scen)
+            except ValueError as e:                # InputError, and the scenario's own refusal
                 r.fail(where, str(e))

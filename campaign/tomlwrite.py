@@ -1,6 +1,7 @@
 """Write a parsed TOML tree back as TOML (the dispersed vehicle file that load_vehicle and vamex-sim read).
 
-Enough for our parameter files: tables, numbers, booleans, strings and (nested) lists. The
+Enough for our parameter and scenario files: tables, arrays of tables, numbers, booleans,
+strings and (nested) lists; None (TOML has no null) is left out. The
 standard library reads TOML but does not write it; one small writer beats a dependency.
 """
 from __future__ import annotations
@@ -35,17 +36,30 @@ def dumps(tree: dict) -> str:
     """The TOML text of tree (a dict of dicts and values, as tomllib returns it)."""
     lines: list[str] = []
 
-    def table(node: dict, prefix: tuple[str, ...]):
-        scalars = [(k, v) for k, v in node.items() if not isinstance(v, dict)]
+    def is_array_of_tables(v) -> bool:
+        return isinstance(v, (list, tuple)) and bool(v) and all(isinstance(x, dict) for x in v)
+
+    def body(node: dict, header: str | None, prefix: tuple[str, ...]):
+        node = {k: v for k, v in node.items() if v is not None}      # TOML has no null: absent
+        scalars = [(k, v) for k, v in node.items() if not isinstance(v, dict) and not is_array_of_tables(v)]
         tables = [(k, v) for k, v in node.items() if isinstance(v, dict)]
-        if prefix and (scalars or not tables):
-            lines.append(f"[{'.'.join(_key(p) for p in prefix)}]")
+        arrays = [(k, v) for k, v in node.items() if is_array_of_tables(v)]
+        if header and (scalars or not (tables or arrays)):
+            lines.append(header)
         for k, v in scalars:
             lines.append(f"{_key(k)} = {_value(v)}")
         if scalars:
             lines.append("")
         for k, v in tables:
-            table(v, prefix + (k,))
+            p = prefix + (k,)
+            body(v, f"[{'.'.join(_key(x) for x in p)}]", p)
+        for k, items in arrays:
+            p = prefix + (k,)
+            for item in items:
+                lines.append(f"[[{'.'.join(_key(x) for x in p)}]]")
+                body(item, None, p)
+                if not lines[-1] == "":
+                    lines.append("")
 
-    table(tree, ())
+    body(tree, None, ())
     return "\n".join(lines).rstrip() + "\n"

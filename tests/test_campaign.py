@@ -198,3 +198,58 @@ def test_wilson_and_spearman():
     assert spearman(x, x ** 3) == pytest.approx(1.0) and spearman(x, -np.exp(x)) == pytest.approx(-1.0)
     assert spearman([1, 2, 2, 3], [1, 2, 3, 4]) == pytest.approx(0.9487, abs=1e-4)    # ties: average ranks
     assert math.isnan(spearman(x, np.ones(20)))
+
+
+SCENARIO = """
+[campaign]
+name = "scen"
+scenario = "{scenario}"
+configurations = ["pca"]
+samples = 2
+seed = 3
+t_end_s = 2.0
+
+[dispersion]
+"scenario.steady.direction_deg" = {{ dist = "uniform", low = 0.0, high = 360.0 }}
+{extra}
+
+[[sweep]]
+label = "gust"
+axes = {{ "scenario.gusts.0.amplitude_m_s" = [0.0, 4.0] }}
+"""
+
+
+def scenario_campaign(tmp_path, extra=""):
+    sc = ROOT / "scenarios" / "melas_gusty.toml"
+    return write(tmp_path, SCENARIO.format(scenario=sc, extra=extra))
+
+
+def test_scenario_inputs_reach_the_flight_and_its_row_replays(tmp_path):
+    from simulator.scenario import Scenario, load_scenario
+    from campaign.flight import Files, resolve
+    spec = load_campaign(scenario_campaign(tmp_path))
+    run_ = run_meta(spec)
+    assert run_["scenario"] == load_scenario(ROOT / "scenarios" / "melas_gusty.toml").to_dict()
+    flights = spec.flights()
+    f = flights[-1]
+    cfg, _, _ = resolve(run_, f, Files.get(run_["files"], run_["mission_name"]))
+    assert cfg.wind is None and isinstance(cfg.scenario, Scenario)
+    assert cfg.scenario.gusts[0].amplitude_m_s == 4.0
+    assert cfg.scenario.steady.direction_deg == f["inputs"]["scenario.steady.direction_deg"]
+    assert cfg.scenario.turbulence.seed == f["seed"]             # the flight's own seed drives it
+    # the dispersed scenario written as TOML (what vamex-sim --scenario reads) is the same scenario
+    assert Scenario.from_dict(tomllib.loads(dumps(cfg.scenario.to_dict()))) == cfg.scenario
+    row = fly(run_, f)
+    assert row["status"] == "ok", row["error"]
+
+
+@pytest.mark.parametrize("extra, key", [
+    ('"scenario.gusts.5.amplitude_m_s" = { dist = "uniform", low = 0.0, high = 1.0 }', 'dispersion."scenario.gusts.5.amplitude_m_s"'),
+    ('"scenario.steady.speed" = { dist = "uniform", low = 0.0, high = 1.0 }', 'dispersion."scenario.steady.speed"'),
+    ('"scenario.steady.speed_m_s" = { dist = "uniform", low = -5.0, high = -1.0 }', 'dispersion."scenario.steady.speed_m_s"'),
+    ('"wind.speed_m_s" = { dist = "uniform", low = 0.0, high = 1.0 }', 'dispersion."wind.speed_m_s"'),
+])
+def test_a_broken_scenario_input_names_its_key(tmp_path, extra, key):
+    with pytest.raises(CampaignError) as e:
+        load_campaign(scenario_campaign(tmp_path, extra))
+    assert f"key '{key}'" in str(e.value)
