@@ -1,6 +1,6 @@
 """Campaign engine speed: vamex-campaign's Dask engine on this machine.
 
-Run: .venv/bin/python bench/campaign.py [--quick] [--doc docs/campaign_figures.md]
+Run: .venv/bin/python bench/campaign.py [--quick] [--doc docs/campaign_figures.md] [--keep R.parquet]
 
 1. The campaign of campaigns/digital8_dispersed.toml: 1,002 dispersed digital-8 flights (180 s
    each, 250 Hz control, 334 draws x baseline, PCA, TVA) on a LocalCluster with one worker per
@@ -17,6 +17,7 @@ Last line: campaign_flights_per_s=<flights per second of run 1, cluster start in
 import argparse
 import dataclasses
 import os
+import shutil
 import sys
 import tempfile
 import time
@@ -52,6 +53,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="a few flights, to check that it runs")
     ap.add_argument("--doc", default=None, help="also write the figures as a markdown page")
+    ap.add_argument("--keep", default=None, metavar="RESULTS.parquet",
+                    help="keep run 1's results file here (vamex-campaign report / envelope --thrust-margin)")
     args = ap.parse_args(argv)
     spec = load_campaign(CAMPAIGN)
     n_main = 20 if args.quick else spec.samples            # draws; x 3 configurations
@@ -63,6 +66,9 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory(prefix="vamex-bench-campaign-") as tmp:
         main_spec = dataclasses.replace(spec, samples=n_main, t_end_s=t_end)
         s, wall = fly(main_spec, cores, tmp, "main")
+        if args.keep:
+            Path(args.keep).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(Path(tmp) / "main.parquet", args.keep)
         per_flight = s.busy_s / s.flown
         print(f"1. {s.flown} flights ({s.errors} errors) on {s.workers} workers: {wall:.1f} s wall, cluster start "
               f"and warm-up included ({s.cluster_start_s:.1f} s of it; target <= {TARGET_WALL_S:.0f} s); "

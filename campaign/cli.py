@@ -34,7 +34,7 @@ def cmd_run(args) -> int:
         return 2
     try:
         s = run_campaign(spec, out, scheduler=args.scheduler, workers=args.workers, resume=args.resume,
-                         batch_size=args.batch_size, progress=not args.no_progress, close_local=False)
+                         batch_size=args.batch_size, progress=not args.no_progress)
     except KeyboardInterrupt:
         print(f"vamex-campaign: interrupted; every finished batch is stored in {out}.parts/: "
               f"finish with vamex-campaign run {args.campaign} --out {out} --resume", file=sys.stderr)
@@ -58,7 +58,7 @@ def cmd_report(args) -> int:
 
 def cmd_envelope(args) -> int:
     from .envelope import write_envelope
-    md = write_envelope(args.results, Path(args.out), args.campaign)
+    md = write_envelope(args.results, Path(args.out), args.campaign, args.thrust_margin)
     print(f"envelope: {md}")
     return 0
 
@@ -104,6 +104,8 @@ def main(argv=None) -> int:
     e.add_argument("results")
     e.add_argument("--out", required=True, help="markdown file")
     e.add_argument("--campaign", default=None, help="the campaign file, named in the page")
+    e.add_argument("--thrust-margin", default=None, metavar="RESULTS.parquet",
+                   help="also the thrust-margin section, from a campaign that disperses mass and thrust")
     q = sub.add_parser("replay", help="fly one stored flight again and print its figures")
     q.add_argument("id")
     q.add_argument("--results", required=True)

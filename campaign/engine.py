@@ -113,11 +113,9 @@ def auto_batch(n_flights: int, n_workers: int) -> int:
 
 def run_campaign(spec: CampaignSpec, out, scheduler: str | None = None, workers: int | None = None,
                  resume: bool = False, batch_size: int | None = None, progress: bool = True,
-                 on_part=None, close_local: bool = True) -> Summary:
+                 on_part=None) -> Summary:
     """Fly every flight of spec that out does not hold yet; return the run's figures.
-    KeyboardInterrupt (Ctrl-C, SIGTERM by the CLI) propagates at once: every part written is whole.
-    close_local=False leaves a local cluster to end with this process (the CLI exits right after:
-    its workers end with it, as after an interrupt, without the seconds of a graceful close)."""
+    KeyboardInterrupt (Ctrl-C, SIGTERM by the CLI) propagates at once: every part written is whole."""
     from distributed import as_completed
     from tqdm import tqdm
 
@@ -193,7 +191,7 @@ def run_campaign(spec: CampaignSpec, out, scheduler: str | None = None, workers:
         interrupted = True
         raise
     finally:
-        if not interrupted and (cluster is None or close_local):
+        if not interrupted:
             client.close(timeout=5)
             if cluster is not None:
                 cluster.close(timeout=10)

@@ -25,7 +25,8 @@ REQUIRED_RATE = 0.99
 
 
 def axis_table(rows: list[dict]) -> dict:
-    """{sweep label: {"axis": input name, "values": [...], mode: [(value, k, n), ...]}}"""
+    """{sweep label: {"axis": input name, "cells": {mode: {value: [successes, flights, lost, errors,
+    [min gamma of each flight that flew]]}}}}"""
     out: dict = {}
     for r in rows:
         swept = json.loads(r["flight_json"]).get("swept", {})
@@ -33,12 +34,14 @@ def axis_table(rows: list[dict]) -> dict:
             continue
         (name, value), = swept.items()
         t = out.setdefault(r["sweep"], {"axis": name, "cells": {}})
-        cell = t["cells"].setdefault(r["mode"], {}).setdefault(float(value), [0, 0, 0, 0])
+        cell = t["cells"].setdefault(r["mode"], {}).setdefault(float(value), [0, 0, 0, 0, []])
         ok = r["status"] == "ok" and bool(r["success"])
         cell[0] += ok
         cell[1] += 1
         cell[2] += r["status"] == "ok" and bool(r["lost"])
         cell[3] += r["status"] != "ok"
+        if r["status"] == "ok":
+            cell[4].append(r["min_gamma_deg"])
     return out
 
 
@@ -83,7 +86,81 @@ def _pct(x):
     return f"{100 * x:.1f} %"
 
 
-def write_envelope(results, out: Path, campaign: str | None = None) -> Path:
+def thrust_to_weight(vehicle_file, inputs: dict, height_m: float) -> float:
+    """Full thrust of six rotors at omega_max (eqs. 36, 46: rho pi r^4 C_T / 2 omega^2) over the
+    weight less the balloon's net lift, for the vehicle file with inputs (vehicle.* names) applied."""
+    import tomllib
+    from simulator import plant
+    from simulator.atmosphere import atmosphere, gravity
+    from simulator.balloon import net_lift
+    from simulator.params import load_vehicle
+    from . import inputs as I
+    from .tomlwrite import dumps
+    import tempfile
+    tree = tomllib.loads(Path(vehicle_file).read_text())
+    tree, _, _, _ = I.apply({k: v for k, v in inputs.items() if k.startswith("vehicle.")}, tree, I.wind_dict())
+    with tempfile.NamedTemporaryFile("w", suffix=".toml", delete=False) as fh:
+        fh.write(dumps(tree))
+    vp = load_vehicle(fh.name)
+    Path(fh.name).unlink(missing_ok=True)
+    p = plant.pack(vp)
+    h = vp.site.takeoff_height_m + height_m
+    temp, pres, rho = atmosphere(h, p)
+    g = gravity(h, p)
+    pr = vp.propulsion
+    w_max = pr.rpm_max * math.pi / 30.0
+    thrust = 6 * rho * math.pi * pr.blade_radius_m ** 4 * pr.thrust_coefficient / 2.0 * w_max ** 2
+    return thrust / (vp.multicopter.mass_kg * g - float(net_lift(temp, pres, rho, g, p)))
+
+
+def thrust_margin_section(results) -> list[str]:
+    """From a campaign that disperses mass and thrust coefficient (campaigns/digital8_dispersed.toml):
+    how many flights are lost, and what separates them (the thrust-to-weight ratio)."""
+    rows, _, run_ = load(results)
+    import tempfile
+    with tempfile.NamedTemporaryFile("w", suffix=".toml", delete=False) as fh:
+        fh.write(rows[0]["file_vehicle"])
+    nominal = thrust_to_weight(fh.name, {}, 15.0)
+    tw = {}
+    for r in rows:
+        key = (r["sample"],)
+        if key not in tw:
+            tw[key] = thrust_to_weight(fh.name, json.loads(r["flight_json"])["inputs"], 15.0)
+    Path(fh.name).unlink(missing_ok=True)
+    out = ["## The thrust margin", "",
+           f"From `vamex-campaign envelope --thrust-margin`: {len(rows)} flights of campaign `{rows[0]['campaign']}` "
+           f"(digest `{rows[0]['digest']}`), which disperses the mass and the rotors' thrust coefficient too, in a "
+           f"light wind. The nominal vehicle's full thrust is {nominal:.3f} x its weight less the balloon's lift at "
+           "15 m (eqs. 36, 43-44).", "",
+           "| configuration | flights | successes (Wilson 95 %) | lost | thrust/weight of the lost: highest | "
+           "of the successful: lowest |", "|---|---|---|---|---|---|"]
+    sentences = []
+    for m in ("none", "pca", "tva"):
+        rs = [r for r in rows if r["mode"] == m and r["status"] == "ok"]
+        if not rs:
+            continue
+        k = sum(1 for r in rs if r["success"])
+        lost = [tw[(r["sample"],)] for r in rs if r["lost"]]
+        good = [tw[(r["sample"],)] for r in rs if r["success"]]
+        lo, hi = wilson(k, len(rs))
+        out.append(f"| {LABEL[m]} | {len(rs)} | {k} ({_pct(lo)} - {_pct(hi)}) | {len(lost)} | "
+                   f"{max(lost):.3f} | {min(good):.3f} |" if lost and good else
+                   f"| {LABEL[m]} | {len(rs)} | {k} ({_pct(lo)} - {_pct(hi)}) | {len(lost)} | - | - |")
+        if lost and good:
+            below = sum(1 for x in lost if x < min(good))
+            upright = sum(1 for r in rs if r["lost"] and r["min_gamma_deg"] >= NEVER_EXCEED_GAMMA_DEG)
+            sentences.append(f"With {LABEL[m]}, {len(lost)} of {len(rs)} flights were lost, {below} of them below the "
+                             f"lowest thrust-to-weight ratio of a successful flight ({min(good):.3f}); {upright} of the "
+                             f"{len(lost)} kept gamma >= {NEVER_EXCEED_GAMMA_DEG:g} deg and were lost by their tracking "
+                             "error alone (over 5 m at the end: they fell behind the reference).")
+    out += ["", " ".join(sentences) + f" A full thrust of {nominal:.2f} x the weight leaves little margin for the "
+            "maneuver's climbs and accelerations, so a few per cent less thrust or more mass loses the vehicle in "
+            "calm air, whatever the configuration. A 99 % envelope in wind needs that margin known first: the "
+            "wind campaign above holds the mass and the thrust coefficient at their nominal values.", ""]
+    return out
+
+
+def write_envelope(results, out: Path, campaign: str | None = None, thrust_margin=None) -> Path:
     rows, _, run_ = load(results)
     tables = axis_table(rows)
     modes = [m for m in ("none", "pca", "tva") if any(r["mode"] == m for r in rows)]
@@ -144,10 +221,37 @@ def write_envelope(results, out: Path, campaign: str | None = None) -> Path:
                   if n_per < n_needed else "")
             sentences.append(s)
         md += [" ".join(sentences), ""]
+        md += median_table(t, values, modes)
     md += comparison(summary, modes)
     md += physics(run_, rows, summary, modes)
+    if thrust_margin is not None:
+        md += thrust_margin_section(thrust_margin)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text("\n".join(md))
+    return out
+
+
+def median_table(t: dict, values: list[float], modes: list[str]) -> list[str]:
+    """The lowest rope angle's median and 5 % quantile per point: finer than the pass/fail rate."""
+    out = ["| " + t["axis"].split(".")[-1] + " | " + " | ".join(f"{LABEL[m]}: min gamma median / 5 % [deg]" for m in modes)
+           + " |", "|---|" + "---|" * len(modes)]
+    higher = {m: 0 for m in modes}
+    for v in values:
+        cells, med = [], {}
+        for m in modes:
+            g = np.array(t["cells"].get(m, {}).get(v, [0, 0, 0, 0, []])[4])
+            if g.size:
+                med[m] = float(np.median(g))
+                cells.append(f"{med[m]:.1f} / {np.percentile(g, 5):.1f}")
+            else:
+                cells.append("-")
+        if med:
+            higher[max(med, key=med.get)] += 1
+        out.append(f"| {v:g} | " + " | ".join(cells) + " |")
+    best = max(higher, key=higher.get)
+    out += ["", f"The median lowest rope angle is highest with {LABEL[best]} at {higher[best]} of {len(values)} grid "
+            "values" + ("; " + ", ".join(f"{LABEL[m]} at {higher[m]}" for m in modes if m != best) if len(modes) > 1 else "")
+            + ".", ""]
     return out
 
 
