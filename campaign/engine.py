@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 from .flight import fly_batch, warm_once
 from .spec import CampaignSpec
-from .store import Store
+from .store import FILE_KEYS, Store
 
 # a batch of flights per task: enough to make the engine's share small, few enough that the
 # last tasks do not leave workers idle (a batch is ~2-5 s of flying at 250 Hz)
@@ -75,7 +75,7 @@ def make_row(run_: dict, flight: dict, result: dict, input_types: dict) -> dict:
     row["gamma_dt_s"] = 1.0 / run_["gamma_record_hz"]
     row["flight_json"] = json.dumps(flight)
     row["run_json"] = json.dumps({k: v for k, v in run_.items() if k != "files"})
-    for k in ("vehicle", "mission", "controller", "autopilot", "scenario"):
+    for k in FILE_KEYS:
         row[f"file_{k}"] = run_["files"].get(k)
     return row
 
@@ -112,8 +112,7 @@ def auto_batch(n_flights: int, n_workers: int) -> int:
 
 
 def run_campaign(spec: CampaignSpec, out, scheduler: str | None = None, workers: int | None = None,
-                 resume: bool = False, batch_size: int | None = None, progress: bool = True,
-                 on_part=None) -> Summary:
+                 resume: bool = False, batch_size: int | None = None, progress: bool = True) -> Summary:
     """Fly every flight of spec that out does not hold yet; return the run's figures.
     KeyboardInterrupt (Ctrl-C, SIGTERM by the CLI) propagates at once: every part written is whole."""
     from distributed import as_completed
@@ -174,11 +173,9 @@ def run_campaign(spec: CampaignSpec, out, scheduler: str | None = None, workers:
                 summary.busy_s += r.get("wall_s", 0.0)
                 summary.errors += r["status"] != "ok"
             if rows:
-                part = store.write_part(rows)
+                store.write_part(rows)
                 summary.flown += len(rows)
                 bar.update(len(rows))
-                if on_part is not None:
-                    on_part(part)
             fut.release()
         summary.wall_s = time.perf_counter() - t1
         bar.close()

@@ -9,7 +9,7 @@ import pyarrow.compute as pc
 
 from .flight import FIGURES, Files, fly, resolve
 from .inputs import WIND_FIELDS
-from .store import StoreError, read_results
+from .store import FILE_KEYS, StoreError, read_results
 from .tomlwrite import dumps
 
 # the inputs that vamex-sim and vamex-fsw take from files and flags (campaign.inputs names)
@@ -30,8 +30,7 @@ def find_row(results: str | Path, flight_id: str) -> dict:
 
 def run_and_flight(row: dict) -> tuple[dict, dict]:
     run_ = json.loads(row["run_json"])
-    run_["files"] = {k: row[f"file_{k}"] for k in ("vehicle", "mission", "controller", "autopilot", "scenario")
-                     if row.get(f"file_{k}") is not None}
+    run_["files"] = {k: row[f"file_{k}"] for k in FILE_KEYS if row.get(f"file_{k}") is not None}
     return run_, json.loads(row["flight_json"])
 
 
