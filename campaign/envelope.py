@@ -22,6 +22,7 @@ from .report import load
 from .stats import flights_for_lower_bound, wilson
 
 REQUIRED_RATE = 0.99
+MANEUVER_SPEED_M_S = 3.0        # the digital-8's horizontal speed (missions/digital8.plan, docs/missions.md)
 
 
 def axis_table(rows: list[dict]) -> dict:
@@ -223,12 +224,48 @@ def write_envelope(results, out: Path, campaign: str | None = None, thrust_margi
         md += [" ".join(sentences), ""]
         md += median_table(t, values, modes)
     md += comparison(summary, modes)
+    png = out.with_suffix(".png")
+    plot(tables, modes, png)
+    md += [f"![success rate and min gamma along each axis]({png.name})", ""]
     md += physics(run_, rows, summary, modes)
     if thrust_margin is not None:
         md += thrust_margin_section(thrust_margin)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text("\n".join(md))
     return out
+
+
+def plot(tables: dict, modes: list[str], path: Path) -> None:
+    """Per axis: the success rate with its Wilson interval, and the median min gamma with its 5 %."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    labels = list(tables)
+    fig, axes = plt.subplots(2, len(labels), figsize=(5.5 * len(labels), 6.5), squeeze=False)
+    for j, label in enumerate(labels):
+        t = tables[label]
+        for i, m in enumerate(modes):
+            cm = t["cells"].get(m, {})
+            v = np.array(sorted(cm)) + (i - 1) * 0.04 * (max(cm) - min(cm) if len(cm) > 1 else 1)
+            rates = np.array([cm[x][0] / cm[x][1] for x in sorted(cm)])
+            ci = np.array([wilson(cm[x][0], cm[x][1]) for x in sorted(cm)])
+            axes[0, j].errorbar(v, 100 * rates, yerr=100 * np.abs(ci.T - rates), marker="o", capsize=3, label=LABEL[m])
+            med = [np.median(cm[x][4]) if cm[x][4] else np.nan for x in sorted(cm)]
+            p5 = [np.percentile(cm[x][4], 5) if cm[x][4] else np.nan for x in sorted(cm)]
+            line, = axes[1, j].plot(sorted(cm), med, marker="o", label=f"{LABEL[m]} median")
+            axes[1, j].plot(sorted(cm), p5, linestyle="--", color=line.get_color(), label=f"{LABEL[m]} 5 %")
+        axes[0, j].axhline(100 * REQUIRED_RATE, color="k", linewidth=1, linestyle=":")
+        axes[0, j].set_ylabel("success [%] (Wilson 95 %)")
+        axes[0, j].set_title(f"{label}: {t['axis']}")
+        axes[1, j].axhline(NEVER_EXCEED_GAMMA_DEG, color="k", linewidth=1, linestyle=":")
+        axes[1, j].set_ylabel("min gamma [deg]")
+        axes[1, j].set_xlabel(t["axis"].split(".")[-1])
+        for a in axes[:, j]:
+            a.grid(alpha=0.3)
+            a.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
 
 
 def median_table(t: dict, values: list[float], modes: list[str]) -> list[str]:
@@ -298,13 +335,22 @@ def physics(run_: dict, rows: list[dict], summary: dict, modes: list[str]) -> li
            + (f"With the log profile the balloon ({flight_h + rope:g} m up) sees {factor:.2f} x the wind at "
               f"{steady.get('reference_height_m', 10):g} m, so that speed is a reference-height wind of {v_ref:.1f} m/s. "
               if factor != 1.0 else "")
-           + "The maneuver adds the vehicle's own 3 m/s and its accelerations to the relative wind, and the "
-             "balloon swings past its static angle after every change of the command: the steady envelope lies "
-             "below that static figure, by about the maneuver's speed.", ""]
+           + "The maneuver adds the vehicle's own speed (3 m/s on the legs) and its accelerations to the "
+             "relative wind, and the balloon swings past its static angle after every change of the command.", ""]
     steady_env = {m: summary.get(m, {}).get("steady", (None, None))[0] for m in modes}
-    if any(v is not None for v in steady_env.values()):
-        best = max((m for m in modes if steady_env[m] is not None), key=lambda m: steady_env[m])
-        out.append(f"Measured, the largest steady envelope is {LABEL[best]}'s, {steady_env[best]:g} m/s at the reference "
-                   f"height, {v_ref - steady_env[best]:.1f} m/s below the static {v_ref:.1f} m/s.")
+    passed = {m: v for m, v in steady_env.items() if v is not None}
+    if passed:
+        top = max(passed.values())
+        best = [m for m in modes if passed.get(m) == top]
+        gap = v_ref - top
+        if abs(gap - MANEUVER_SPEED_M_S) <= 1.0:
+            why = f"about the {MANEUVER_SPEED_M_S:g} m/s of the maneuver."
+        elif gap > MANEUVER_SPEED_M_S:
+            why = (f"more than the {MANEUVER_SPEED_M_S:g} m/s of the maneuver: the balloon's swings after the "
+                   "maneuver's turns and stops take the rest.")
+        else:
+            why = f"less than the {MANEUVER_SPEED_M_S:g} m/s of the maneuver."
+        out.append(f"Measured, the largest steady envelope is {top:g} m/s at the reference height "
+                   f"({', '.join(LABEL[m] for m in best)}), {gap:.1f} m/s below the static {v_ref:.1f} m/s: " + why)
         out.append("")
     return out

@@ -87,8 +87,8 @@ class Store:
                                  f"this one {self.digest}): the campaign file or its files changed")
         else:
             _atomic_write_text(meta, json.dumps({"digest": self.digest, "flights": self.n_flights}) + "\n")
-        for tmp in self.parts.glob(".tmp-*"):       # a write that a kill cut short
-            tmp.unlink(missing_ok=True)
+        for tmp in [*self.parts.glob(".tmp-*"), self.out.with_name(f".tmp-{self.out.name}")]:
+            tmp.unlink(missing_ok=True)              # a write that a kill cut short
         done = set()
         if self.out.exists():                        # a finished campaign: its final file
             t = pq.read_table(self.out, columns=["id", "digest"])
