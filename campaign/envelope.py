@@ -80,7 +80,8 @@ def static_tilt_airspeed(vehicle_file, height_m: float, gamma_deg: float = NEVER
     drag_vehicle = 0.5 * rho * abs(mc.drag_coefficients[0]) * mc.drag_area_m2 * v * v
     weight = mc.mass_kg * g - lift
     tilt = math.degrees(math.atan((k_bal * v * v + drag_vehicle) / weight))
-    return {"rho": rho, "lift_N": lift, "airspeed_m_s": v, "vehicle_tilt_deg": tilt, "height_m": height_m}
+    return {"rho": rho, "lift_N": lift, "airspeed_m_s": v, "vehicle_tilt_deg": tilt, "height_m": height_m,
+            "rope_m": vp.rope.rest_length_m, "balloon_mass_kg": b.mass_kg}
 
 
 def _pct(x):
@@ -273,6 +274,7 @@ def median_table(t: dict, values: list[float], modes: list[str]) -> list[str]:
     out = ["| " + t["axis"].split(".")[-1] + " | " + " | ".join(f"{LABEL[m]}: min gamma median / 5 % [deg]" for m in modes)
            + " |", "|---|" + "---|" * len(modes)]
     higher = {m: 0 for m in modes}
+    spread, medians = {}, {}
     for v in values:
         cells, med = [], {}
         for m in modes:
@@ -280,16 +282,25 @@ def median_table(t: dict, values: list[float], modes: list[str]) -> list[str]:
             if g.size:
                 med[m] = float(np.median(g))
                 cells.append(f"{med[m]:.1f} / {np.percentile(g, 5):.1f}")
+                spread.setdefault(m, []).append(med[m] - float(np.percentile(g, 5)))
+                medians.setdefault(m, []).append(med[m])
             else:
                 cells.append("-")
         if med:
             higher[max(med, key=med.get)] += 1
         out.append(f"| {v:g} | " + " | ".join(cells) + " |")
     best = max(higher, key=higher.get)
-    out += ["", f"The median lowest rope angle is highest with {LABEL[best]} at {higher[best]} of {len(values)} grid "
-            "values" + ("; " + ", ".join(f"{LABEL[m]} at {higher[m]}" for m in modes if m != best) if len(modes) > 1 else "")
-            + ".", ""]
-    return out
+    text = (f"The median lowest rope angle is highest with {LABEL[best]} at {higher[best]} of {len(values)} grid values"
+            + ("; " + ", ".join(f"{LABEL[m]} at {higher[m]}" for m in modes if m != best) if len(modes) > 1 else "")
+            + ".")
+    first = float(np.mean([sp[0] for sp in spread.values()]))
+    last = float(np.mean([sp[-1] for sp in spread.values()]))
+    drop = float(np.mean([m_[0] - m_[-1] for m_ in medians.values()]))
+    text += (f" From the lowest to the highest grid value the median falls by {drop:.1f} deg and the gap between the "
+             f"median and the 5 % quantile goes from {first:.1f} to {last:.1f} deg (means over the configurations)"
+             + (": the dispersed inputs (the wind's direction and timing against the legs, the vehicle) decide a "
+                "growing part of the outcome." if last - first > 0.2 * drop else "."))
+    return out + ["", text, ""]
 
 
 def comparison(summary: dict, modes: list[str]) -> list[str]:
@@ -303,8 +314,15 @@ def comparison(summary: dict, modes: list[str]) -> list[str]:
                        f"({'none' if vals[order[0]] is None else f'{vals[order[0]]:g} m/s'}): the grid does not "
                        "separate them.")
         else:
+            groups = []
+            for m in order:
+                if groups and known[groups[-1][0]] == known[m]:
+                    groups[-1].append(m)
+                else:
+                    groups.append([m])
             out.append(f"On the `{label}` axis the envelopes rank " + " > ".join(
-                f"{LABEL[m]} ({'below the grid' if vals[m] is None else f'{vals[m]:g} m/s'})" for m in order) + ".")
+                " = ".join(LABEL[m] for m in g) + f" ({'below the grid' if vals[g[0]] is None else f'{vals[g[0]]:g} m/s'})"
+                for g in groups) + ".")
     out.append("")
     return out
 
@@ -352,5 +370,23 @@ def physics(run_: dict, rows: list[dict], summary: dict, modes: list[str]) -> li
             why = f"less than the {MANEUVER_SPEED_M_S:g} m/s of the maneuver."
         out.append(f"Measured, the largest steady envelope is {top:g} m/s at the reference height "
                    f"({', '.join(LABEL[m] for m in best)}), {gap:.1f} m/s below the static {v_ref:.1f} m/s: " + why)
+        out.append("")
+    gust_env = {m: summary.get(m, {}).get("gust", (None, None))[0] for m in modes}
+    pairs = [(m, steady_env.get(m), gust_env.get(m)) for m in modes if steady_env.get(m) is not None
+             and gust_env.get(m) is not None]
+    if pairs:
+        same = [m for m, a, b in pairs if a == b]
+        lengths = [json.loads(r["flight_json"])["inputs"].get("scenario.gusts.0.length_m") for r in rows
+                   if r["sweep"] == "gust"]
+        lengths = [x for x in lengths if x is not None]
+        swing = 2 * math.pi * math.sqrt(st["rope_m"] * st["balloon_mass_kg"] / st["lift_N"])
+        dur = (f"lasts 2 d_m / V, {2 * min(lengths) / MANEUVER_SPEED_M_S:.0f}-{2 * max(lengths) / MANEUVER_SPEED_M_S:.0f} s "
+               f"for the dispersed d_m = {min(lengths):.0f}-{max(lengths):.0f} m at V = {MANEUVER_SPEED_M_S:g} m/s (the "
+               f"scenario's reference airspeed without a mean wind), against a swing of the balloon on its rope of "
+               f"~{swing:.0f} s (2 pi sqrt(l0 m_Bal / L), the net lift as the restoring force)" if lengths else "")
+        out.append("A 1-cosine gust adds up to its amplitude to the relative wind; it " + dur + ": "
+                   + ("the gust envelope equals the steady one for " + ", ".join(LABEL[m] for m in same) if same else
+                      "the gust and steady envelopes differ")
+                   + " (" + ", ".join(f"{LABEL[m]} {a:g} m/s steady, {b:g} m/s gust" for m, a, b in pairs) + ").")
         out.append("")
     return out
