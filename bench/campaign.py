@@ -42,6 +42,11 @@ def load_avg() -> str:
         return "n/a"
 
 
+def core_share(s) -> float:
+    """The share of a core a worker's flights got: their CPU time over their wall time."""
+    return 100.0 * s.cpu_s / s.busy_s if s.busy_s > 0 else float("nan")
+
+
 def fly(spec, workers, out_dir, tag):
     out = Path(out_dir) / f"{tag}.parquet"
     t0 = time.perf_counter()
@@ -72,13 +77,16 @@ def main(argv=None) -> int:
         per_flight = s.busy_s / s.flown
         print(f"1. {s.flown} flights ({s.errors} errors) on {s.workers} workers: {wall:.1f} s wall, cluster start "
               f"and warm-up included ({s.cluster_start_s:.1f} s of it; target <= {TARGET_WALL_S:.0f} s); "
-              f"{per_flight:.3f} s per flight on a worker; batch {s.batch_size}", flush=True)
+              f"{per_flight:.3f} s per flight on a worker ({s.cpu_s / s.flown:.3f} s of CPU); batch {s.batch_size}",
+              flush=True)
         scale_spec = dataclasses.replace(spec, samples=n_scale, t_end_s=t_end)
         s1, _ = fly(scale_spec, 1, tmp, "one")
         s2, _ = fly(scale_spec, 2, tmp, "two")
         ratio = s2.flights_per_s / s1.flights_per_s
         print(f"2. {s1.flown} flights: one worker {s1.flights_per_s:.2f} flights/s, two workers "
-              f"{s2.flights_per_s:.2f} flights/s: {ratio:.2f} x (target >= {TARGET_SCALING})", flush=True)
+              f"{s2.flights_per_s:.2f} flights/s: {ratio:.2f} x (target >= {TARGET_SCALING}); a worker's flights got "
+              f"{core_share(s1):.0f} % of a core alone, {core_share(s2):.0f} % with two (CPU / wall time: other "
+              "work on the machine takes the rest)", flush=True)
         print(f"3. engine overhead per flight in run 1: {s.overhead_pct:.1f} % of the flight's "
               f"{per_flight:.3f} s (target <= {TARGET_OVERHEAD_PCT:.0f} %)", flush=True)
     rate = s.flown / wall
@@ -104,6 +112,8 @@ def write_doc(path, s, wall, s1, s2, ratio, per_flight, t_end, cores, end_load):
         f"| of it: cluster start and warm-up | {s.cluster_start_s:.1f} s | | |",
         f"| one worker / two workers | {s1.flights_per_s:.2f} / {s2.flights_per_s:.2f} flights/s: {ratio:.2f} x | "
         f">= {TARGET_SCALING} x | {verdict(ratio >= TARGET_SCALING)} |",
+        f"| of a core, a worker's flights got (CPU / wall) | {core_share(s1):.0f} % alone, {core_share(s2):.0f} % "
+        f"with two; {core_share(s):.0f} % in the 1,002 flights | | |",
         f"| engine overhead per flight | {s.overhead_pct:.1f} % of {per_flight:.3f} s | <= {TARGET_OVERHEAD_PCT:.0f} % | "
         f"{verdict(s.overhead_pct <= TARGET_OVERHEAD_PCT)} |",
         f"| campaign_flights_per_s | {s.flown / wall:.3f} | | |", "",

@@ -40,6 +40,7 @@ class Summary:
     warm_s: float               # sum of the workers' warm-up (compile or cache load), at the
                                 # cluster's start or in a late worker's first task
     batch_size: int
+    cpu_s: float = 0.0          # the CPU time of those flights (less than busy_s: the core was shared)
 
     @property
     def flights_per_s(self) -> float:
@@ -158,6 +159,7 @@ def run_campaign(spec: CampaignSpec, out, scheduler: str | None = None, workers:
                 res = fut.result()
                 results = res["rows"]
                 summary.warm_s += res["warm_s"]
+                summary.cpu_s += res.get("cpu_s", 0.0)
             except Exception as e:  # noqa: BLE001 - the task's worker died, or the task could not run
                 if len(b) > 1:       # split: find the flight that kills its worker, fly the others
                     for f in b:

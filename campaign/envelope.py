@@ -129,20 +129,23 @@ def thrust_margin_section(results) -> list[str]:
         if key not in tw:
             tw[key] = thrust_to_weight(fh.name, json.loads(r["flight_json"])["inputs"], 15.0)
     Path(fh.name).unlink(missing_ok=True)
+    speeds = [r.get("wind.speed_m_s") for r in rows if r.get("wind.speed_m_s") is not None]
+    wind = (f"in a steady wind of {min(speeds):.1f}-{max(speeds):.1f} m/s" if speeds else "in its own wind")
     out = ["## The thrust margin", "",
            f"From `vamex-campaign envelope --thrust-margin`: {len(rows)} flights of campaign `{rows[0]['campaign']}` "
-           f"(digest `{rows[0]['digest']}`), which disperses the mass and the rotors' thrust coefficient too, in a "
-           f"light wind. The nominal vehicle's full thrust is {nominal:.3f} x its weight less the balloon's lift at "
+           f"(digest `{rows[0]['digest']}`), which disperses the mass and the rotors' thrust coefficient too, {wind}. "
+           f"The nominal vehicle's full thrust is {nominal:.3f} x its weight less the balloon's lift at "
            "15 m (eqs. 36, 43-44).", "",
            "| configuration | flights | successes (Wilson 95 %) | lost | thrust/weight of the lost: highest | "
            "of the successful: lowest |", "|---|---|---|---|---|---|"]
-    sentences = []
+    sentences, n_lost = [], {}
     for m in ("none", "pca", "tva"):
         rs = [r for r in rows if r["mode"] == m and r["status"] == "ok"]
         if not rs:
             continue
         k = sum(1 for r in rs if r["success"])
         lost = [tw[(r["sample"],)] for r in rs if r["lost"]]
+        n_lost[m] = (len(lost), len(rs))
         good = [tw[(r["sample"],)] for r in rs if r["success"]]
         lo, hi = wilson(k, len(rs))
         out.append(f"| {LABEL[m]} | {len(rs)} | {k} ({_pct(lo)} - {_pct(hi)}) | {len(lost)} | "
@@ -157,7 +160,8 @@ def thrust_margin_section(results) -> list[str]:
                              "error alone (over 5 m at the end: they fell behind the reference).")
     out += ["", " ".join(sentences) + f" A full thrust of {nominal:.2f} x the weight leaves little margin for the "
             "maneuver's climbs and accelerations, so a few per cent less thrust or more mass loses the vehicle in "
-            "calm air, whatever the configuration. A 99 % envelope in wind needs that margin known first: the "
+            "a light wind" + (" in every configuration" if all(k for k, _ in n_lost.values()) else "") + " ("
+            + ", ".join(f"{LABEL[m]} {k} of {n} lost" for m, (k, n) in n_lost.items()) + "). A 99 % envelope in wind needs that margin known first: the "
             "wind campaign above holds the mass and the thrust coefficient at their nominal values.", ""]
     return out
 
@@ -184,6 +188,7 @@ def write_envelope(results, out: Path, campaign: str | None = None, thrust_margi
           f"the grid shows a success rate of at least ~{_pct(lo_all)} inside the envelope, not 99 %. "
           f"Showing 99 % at 95 % confidence takes {n_needed} flights per point without a failure; "
           "the envelope with that standard (Wilson lower bound >= 99 %) is given beside it.", ""]
+    intro_end = len(md)
     summary = {}
     for label, t in tables.items():
         axis = t["axis"]
@@ -224,6 +229,7 @@ def write_envelope(results, out: Path, campaign: str | None = None, thrust_margi
             sentences.append(s)
         md += [" ".join(sentences), ""]
         md += median_table(t, values, modes)
+    md[intro_end:intro_end] = findings(tables, summary, modes)
     md += comparison(summary, modes)
     png = out.with_suffix(".png")
     plot(tables, modes, png)
@@ -301,6 +307,41 @@ def median_table(t: dict, values: list[float], modes: list[str]) -> list[str]:
              + (": the dispersed inputs (the wind's direction and timing against the legs, the vehicle) decide a "
                 "growing part of the outcome." if last - first > 0.2 * drop else "."))
     return out + ["", text, ""]
+
+
+def findings(tables: dict, summary: dict, modes: list[str]) -> list[str]:
+    """The page's answer in a few lines, from the same numbers as the sections below."""
+    out = ["## Findings", "", "| configuration | " + " | ".join(f"envelope, `{lb}` axis" for lb in tables) + " |",
+           "|---|" + "---|" * len(tables)]
+    for m in modes:
+        cells = []
+        for lb in tables:
+            env, fail = summary.get(m, {}).get(lb, (None, None))
+            cells.append(("below the grid" if env is None else f"{env:g} m/s") + ("" if fail is None else
+                                                                                 f" (fails at {fail:g})"))
+        out.append(f"| {LABEL[m]} | " + " | ".join(cells) + " |")
+    top = {}
+    for lb, t in tables.items():
+        for v in {v for cm in t["cells"].values() for v in cm}:
+            med = {m: float(np.median(t["cells"][m][v][4])) for m in modes if t["cells"].get(m, {}).get(v, [0] * 5)[4]}
+            if med:
+                top.setdefault(max(med, key=med.get), []).append(1)
+    n_points = sum(len({v for cm in t["cells"].values() for v in cm}) for t in tables.values())
+    leader = max(top, key=lambda m: len(top[m])) if top else None
+    close = []
+    for lb, t in tables.items():
+        vals = sorted({v for cm in t["cells"].values() for v in cm})
+        step = min(b - a for a, b in zip(vals, vals[1:])) if len(vals) > 1 else math.inf
+        envs = [summary[m][lb][0] for m in modes if lb in summary.get(m, {})]
+        if envs and all(e is not None for e in envs) and max(envs) - min(envs) <= step:
+            close.append(lb)
+    out += ["", (f"On the {' and '.join(f'`{lb}`' for lb in close)} axis the configurations' envelopes lie within one "
+                 "grid step of each other. " if close else "")
+            + (f"{LABEL[leader]} keeps the highest median lowest rope angle at {len(top[leader])} of {n_points} grid "
+               "points of both axes. " if leader else "")
+            + "Each envelope value is the last grid value at which all flights succeeded; see \"What the numbers can "
+              "say\" for what that proves.", ""]
+    return out
 
 
 def comparison(summary: dict, modes: list[str]) -> list[str]:

@@ -166,6 +166,8 @@ def fly_batch(run_: dict, flights: list[dict]) -> dict:
     shrinks with the batch). Returns the rows and the worker's own timing."""
     t0 = time.perf_counter()
     warm_s = warm_once()
+    c0 = time.process_time()
     rows = [fly(run_, f) for f in flights]
     return {"rows": rows, "warm_s": warm_s, "task_s": time.perf_counter() - t0,
+            "cpu_s": time.process_time() - c0,       # the flights' CPU time: wall / CPU shows a shared core
             "worker": f"{socket.gethostname()}:{os.getpid()}"}

@@ -206,7 +206,7 @@ def sensitivity_section(rows: list[dict], inputs: list[str]) -> list[str]:
         top = max(found, key=lambda n: abs(found[n][0]))
         rho = found[top][0]
         sentences.append(f"With {_label(m)}, min gamma depends most on `{top}` (rho = {rho:+.2f}: "
-                         f"{'more' if rho > 0 else 'less'} of it, a {'higher' if rho > 0 else 'lower'} rope angle)"
+                         f"more of it, a {'higher' if rho > 0 else 'lower'} rope angle)"
                          + (f"; {len(found) - 1} other input(s) too." if len(found) > 1 else "."))
     out += [" ".join(sentences), ""]
     return out
