@@ -167,7 +167,7 @@ def thrust_margin_section(results) -> list[str]:
 
 
 def write_envelope(results, out: Path, campaign: str | None = None, thrust_margin=None) -> Path:
-    rows, _, run_ = load(results)
+    rows, inputs, run_ = load(results)
     tables = axis_table(rows)
     modes = [m for m in ("none", "pca", "tva") if any(r["mode"] == m for r in rows)]
     n_per = min(c[1] for t in tables.values() for cm in t["cells"].values() for c in cm.values())
@@ -181,6 +181,7 @@ def write_envelope(results, out: Path, campaign: str | None = None, thrust_margi
           f"{n_per} dispersed flights per configuration and grid point (the same draws at every point and in every "
           "configuration). A flight succeeds when it keeps gamma >= "
           f"{NEVER_EXCEED_GAMMA_DEG:g} deg (gamma_ne, Sect. 5) and is not lost.", "",
+          scenario_sentence(run_.get("scenario"), [n for n in inputs if n not in {t["axis"] for t in tables.values()}]), "",
           "## What the numbers can say", "",
           f"The envelope below is the largest grid value up to which every grid point's observed success rate is at "
           f"least {_pct(REQUIRED_RATE)}. With {n_per} flights per point an observed rate >= {_pct(REQUIRED_RATE)} "
@@ -307,6 +308,19 @@ def median_table(t: dict, values: list[float], modes: list[str]) -> list[str]:
              + (": the dispersed inputs (the wind's direction and timing against the legs, the vehicle) decide a "
                 "growing part of the outcome." if last - first > 0.2 * drop else "."))
     return out + ["", text, ""]
+
+
+def scenario_sentence(sc: dict | None, dispersed: list[str]) -> str:
+    if not sc:
+        return f"Dispersed: {', '.join(f'`{n}`' for n in dispersed)}."
+    st = sc.get("steady", {})
+    prof = st.get("profile", "uniform")
+    return (f"The wind: scenario `{sc.get('name')}`, a steady wind with a {prof} profile"
+            + (f" (roughness length {st.get('roughness_length_m'):g} m)" if prof == "log" else "")
+            + f", its speed given at {st.get('reference_height_m', 10):g} m, "
+            + ("and turbulence" if sc.get("turbulence") else "no turbulence")
+            + (f", {len(sc.get('gusts', []))} 1-cosine gust(s)" if sc.get("gusts") else "")
+            + f". Dispersed in every flight: {', '.join(f'`{n}`' for n in dispersed)}.")
 
 
 def findings(tables: dict, summary: dict, modes: list[str]) -> list[str]:
