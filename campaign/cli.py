@@ -79,7 +79,8 @@ def cmd_replay(args) -> int:
     print(format_figures(again))
     differ = [k for k in FIGURES if k in again and again[k] != row[k]]
     if again["status"] != row["status"] or differ:
-        print(f"differs from the stored row in: {', '.join(differ) or 'status'}")
+        print("differs from the stored row in: " + (", ".join(
+            f"{k} (by {abs(again[k] - row[k]):.3g})" if isinstance(row[k], float) else k for k in differ) or "status"))
         return 1
     print("identical to the stored row")
     return 0
