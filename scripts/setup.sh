@@ -18,6 +18,10 @@ if ! { .venv/bin/python -m pip install -q --upgrade pip &&
   echo "setup: installing the project into .venv failed (log above, also in $log)" >&2
   exit 1
 fi
+# our sources' bytecode now: the generated dialect (protocol/mavlink_vamex.py) is 1.8 MB of Python,
+# which every process would otherwise compile at import where the environment forbids writing
+# bytecode (PYTHONDONTWRITEBYTECODE): 0.3 s and 60 MB of peak memory per process
+.venv/bin/python -m compileall -q protocol simulator flightsw groundstation sitl campaign >/dev/null
 # our dialect where pymavlink's own tools look for it: mavlogdump.py --dialect vamex (protocol/pymavlink_dialect.py)
 .venv/bin/python -m protocol.pymavlink_dialect install ||
   echo "setup: continuing without it; only pymavlink's tools miss our messages" >&2
