@@ -337,11 +337,18 @@ def close_whole_step(fa, data: bytes, sysid: int):
     datagram's messages had been fed one by one."""
     if fa._t is not None:                 # a step half assembled: only the messages can finish it
         return None
+    last, seen, period = fa.last_closed, fa._period_seen, fa.period_us
+    # int64 arguments only: a time past that (a garbage state's uint64) would make numba compile
+    # another version of decode_step_into, for seconds, in the middle of the lockstep
+    for v in (last, seen, period):
+        if v is not None and not -_INT62 < v < _INT62:
+            return None
+    if type(data) is not bytes:           # a writable buffer is another numba type: another compile
+        data = bytes(data)
     frame = np.empty(F.N_FRAME)
     info = fa._whole_info
-    last = fa.last_closed
-    status = decode_step_into(np.frombuffer(data, np.uint8), sysid, _opt(fa.period_us), _opt(last),
-                              _opt(fa._period_seen), frame, info)
+    status = decode_step_into(np.frombuffer(data, np.uint8), sysid, _opt(period), _opt(last), _opt(seen), frame,
+                              info)
     if status != 0:
         return None
     t = int(info[I_TIME])
@@ -358,6 +365,9 @@ def close_whole_step(fa, data: bytes, sysid: int):
     fa.last_closed = t
     fa.status = CLOSED
     return frame, int(info[I_STATE_POS]), int(info[I_FRAMES])
+
+
+_INT62 = 1 << 62
 
 
 def _opt(v) -> int:

@@ -174,3 +174,22 @@ def test_refused_values_go_the_codecs_way():
             decoded = None
         fast = check(fa, data)
         assert fast == (decoded is not None)
+
+
+def test_garbage_times_never_compile_another_version():
+    """A garbage state's uint64 time closed by the messages must not reach the compiled decoder
+    as an argument: numba would compile a uint64 version of it, for seconds, mid-lockstep (the
+    fuzz test saw a ground-station command go unanswered for 3 s)."""
+    from protocol import hot_decode
+    rng = np.random.default_rng(12)
+    enc = hot_encode.StepEncoder(MARS_ORIGIN, WIRE)
+    fa = FrameAssembler()
+    fa.decode_whole_step(datagram(enc, rng, 4000), SYS)
+    before = len(hot_decode.decode_step_into.signatures)
+    for huge in (2 ** 64 - 1, 2 ** 63, -(2 ** 63) - 1):
+        fa = FrameAssembler()
+        fa.last_closed = huge if huge > 0 else None
+        fa._period_seen = huge
+        assert fa.decode_whole_step(datagram(enc, rng, 8000), SYS) is None
+    assert FrameAssembler().decode_whole_step(bytearray(datagram(enc, rng, 0)), SYS) is not None
+    assert len(hot_decode.decode_step_into.signatures) == before
