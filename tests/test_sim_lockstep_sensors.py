@@ -179,12 +179,16 @@ def test_resend_repeats_identical_sensor_messages_and_draws_nothing_new(tmp_path
 
     run = fly(tmp_path, answer)
     assert run.rc == 0, run.stderr
-    assert run.summary["resends"] == 4
+    # the four lost answers cost one re-send each; a loaded machine can delay another answer past
+    # --resend 0.05 s too (clean-clone CI saw it): every re-send reached us, every copy identical
     steps = sends(run)
+    assert run.summary["resends"] >= 4 and run.summary["resends"] == len(steps) - len({t for t, _ in steps})
     for k in (0, 25, 50, 75):
         copies = [msgs for t, msgs in steps if t == k * T.PERIOD_US]
-        assert len(copies) == 2 and len(copies[0]) >= 2
-        assert [bytes(m.get_msgbuf()[10:-2]) for m in copies[0]] == [bytes(m.get_msgbuf()[10:-2]) for m in copies[1]]
+        assert len(copies) >= 2 and len(copies[0]) >= 2
+    for t in {t for t, _ in steps}:
+        copies = [[bytes(m.get_msgbuf()[10:-2]) for m in msgs] for tt, msgs in steps if tt == t]
+        assert all(c == copies[0] for c in copies)
     assert payloads(run) == payloads(reference)               # and every later step unchanged
     got, fa = assembled(run)
     assert fa.counters.duplicates > 0 and fa.counters.frames == STEPS

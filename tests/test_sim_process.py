@@ -432,11 +432,16 @@ def test_stale_duplicate_and_bad_commands_never_reach_the_plant(tmp_path, refere
     run = fly(tmp_path, answer)
     assert run.rc == 0, run.stderr
     s = run.summary
-    assert s["resends"] == len(bad_first)
+    # each bad answer cost one re-send (--resend 0.05 s). A loaded machine can delay a good answer
+    # that long too (clean-clone CI saw one): every re-send reached us, and such an extra one was
+    # answered twice again, two more duplicates
+    extra = s["resends"] - len(bad_first)
+    assert extra >= 0 and s["resends"] == sum(n - 1 for n in run.fsw.seen.values())
+    assert all(run.fsw.seen[k * PERIOD_US] >= 2 for k in bad_first)
     assert s["refused"] == 4 and "not in [0, 1]" in s["first_refusal"]
     assert s["not_lockstep"] == 1 and s["other_system"] == 1
     assert s["stale"] == 300
-    assert 299 <= s["duplicates"] <= 300                   # one per exchange (the last may come after the end)
+    assert 299 <= s["duplicates"] <= 300 + 2 * extra        # one per exchange (the last may come after the end)
     assert s["link_stats"]["rx_bad_crc"] >= 1 and s["link_stats"]["rx_bad_bytes"] > 0 and s["bad_frames"] >= 1
     assert s["ignored"] >= 2
     assert "commands refused    4" in run.stdout
