@@ -455,21 +455,15 @@ class FlightSoftware:
         self._next_heartbeat = now
         next_poll = now
         next_tick = now
+        # raw datagrams for the compiled step decoder, or the link's parsed messages
+        receive, handle = (sim.recv_chunks, self._on_sim_chunks) if self.compiled_step else (sim.recv, self._on_sim)
         while not self._stop:
-            if self.compiled_step:
-                chunks = sim.recv_chunks(SIM_WAIT_S)
-                now = time.monotonic()
-                if chunks:
-                    t0 = time.perf_counter_ns()
-                    self._on_sim_chunks(chunks, now)
-                    self.on_sim_ns += time.perf_counter_ns() - t0
-            else:
-                msgs = sim.recv(SIM_WAIT_S)
-                now = time.monotonic()
-                if msgs:
-                    t0 = time.perf_counter_ns()
-                    self._on_sim(msgs, now)
-                    self.on_sim_ns += time.perf_counter_ns() - t0
+            got = receive(SIM_WAIT_S)
+            now = time.monotonic()
+            if got:
+                t0 = time.perf_counter_ns()
+                handle(got, now)
+                self.on_sim_ns += time.perf_counter_ns() - t0
             if now >= next_poll:
                 self._poll_gcs(now)
                 next_poll = now + GCS_POLL_S
