@@ -109,6 +109,13 @@ def _name_only(source: str) -> str:
     return str(source).split()[0].rsplit("/", 1)[-1] if str(source).strip() else "?"
 
 
+def answer_values(key) -> tuple:
+    """HIL_ACTUATOR_CONTROLS' wire values (protocol/hot_codec.LAYOUTS order: time_usec, flags,
+    controls[16], mode) of an answer (time_usec, controls, armed flag) of Autopilot.step_truth."""
+    t, controls, flag = key
+    return (t, LOCKSTEP_FLAG, *controls, flag)
+
+
 def _decimal_power(n: int) -> bool:
     """1, 10, 100, ...: report repeated faults at these counts only."""
     while n >= 10 and n % 10 == 0:
@@ -210,7 +217,9 @@ class Autopilot:
         self._next_ctrl: int | None = None
         self._interval = 0
         self._controls = _ZERO_CONTROLS
-        self._out = None                    # the last answer (cache for re-sent states)
+        self._out = None                    # the last answer's message, built when asked (_cached_answer)
+        self._out_key = None                # the last answer: (time_usec, controls, armed flag)
+        self._deferred = None               # (frame, at rest): the navigator's step after the answer
         self._ground_us = 0
         self._touch_us = 0
         self.hil = None                     # last good HIL_STATE_QUATERNION (telemetry)
@@ -267,13 +276,11 @@ class Autopilot:
         st = self.stats
         st.exchanges += 1
         t = hil.time_usec
-        if t == self._t_last and self._out is not None:
+        if t == self._t_last and self._out_key is not None:
             st.resent += 1
-            return self._out
+            return self._cached_answer()
         if self._t_last is None and self.sim_scale is None and not self._scale_warned:
-            self._scale_warned = True        # a simulator that does not announce its scaling
-            self._event(SEV_WARNING, f"no HIL_ACTUATOR_SCALE from the simulator: rotor scaling unchecked "
-                                     f"(ours rpm_max {self.params.vehicle.rpm_max:g} rpm)")
+            self._warn_unscaled()
         fault = self._decode_into(hil, rope if (rope is not None and rope.time_usec == t) else None)
         if fault is not None:
             st.bad_states += 1
@@ -283,6 +290,47 @@ class Autopilot:
                 return self._answer(t)
         return self._step_decoded(t, hil if fault is None else None, rope if fault is None else None, frame)
 
+    def _warn_unscaled(self) -> None:
+        self._scale_warned = True        # a simulator that does not announce its scaling
+        self._event(SEV_WARNING, f"no HIL_ACTUATOR_SCALE from the simulator: rotor scaling unchecked "
+                                 f"(ours rpm_max {self.params.vehicle.rpm_max:g} rpm)")
+
+    def step_truth(self, t: int, truth, frame):
+        """step() for the compiled step decoder of vamex-fsw (protocol/hot_decode.py, issue 12):
+        truth holds the state's 19 numbers, decoded as _decode_into decodes them from the
+        HIL_STATE_QUATERNION and the ROPE_STATE of the same time, which it found good. No message
+        objects: the shell sets self.hil and self.rope for telemetry after it has answered.
+
+        Returns the answer as (time_usec, controls, armed flag) (answer_values gives its wire
+        values), or None (a late copy: no answer). With navigation = truth the navigator's step
+        on the frame waits for finish_step(), which the shell calls once the answer has gone:
+        the controller does not read the estimate then, so nothing computed changes, and the
+        estimator's 20 us leave the exchange's critical path."""
+        st = self.stats
+        st.exchanges += 1
+        if t == self._t_last and self._out_key is not None:
+            st.resent += 1
+            return self._out_key
+        if self._t_last is None and self.sim_scale is None and not self._scale_warned:
+            self._warn_unscaled()
+        v = truth.tolist()
+        self._nav = tuple(v[0:13])
+        self._rel = tuple(v[13:19])
+        self._rope_ok = True
+        if self._step_decoded(t, None, None, frame, defer_nav=True) is None:
+            return None
+        return self._out_key
+
+    def finish_step(self) -> None:
+        """The part of step_truth left until the answer has gone: the navigator's step (with the
+        mode it would have seen) and the check of its fault word."""
+        d = self._deferred
+        if d is None:
+            return
+        self._deferred = None
+        self.navigator.step(d[0], d[1])
+        self._check_nav_fault()
+
     def step_measured(self, t: int, meas) -> None:
         """step() for an in-process caller (sitl/closed_loop.py) that has the measurement as
         numbers (controller.M_*: navigation state 13, balloon relative state 6) instead of
@@ -290,7 +338,7 @@ class Autopilot:
         The command is in self.controls (and self.u, self.sig)."""
         st = self.stats
         st.exchanges += 1
-        if t == self._t_last and self._out is not None:
+        if t == self._t_last and self._out_key is not None:
             st.resent += 1
             return
         self._nav = tuple(float(v) for v in meas[0:13])
@@ -304,7 +352,7 @@ class Autopilot:
         or None) is what the controller flies on when navigation = truth."""
         st = self.stats
         st.exchanges += 1
-        if t == self._t_last and self._out is not None:
+        if t == self._t_last and self._out_key is not None:
             st.resent += 1
             return
         if truth is not None:
@@ -361,7 +409,7 @@ class Autopilot:
         else:
             self._event(SEV_CRITICAL, f"navigation fault ({text}) in {self.mode.name}")
 
-    def _step_decoded(self, t: int, hil, rope, frame=None):
+    def _step_decoded(self, t: int, hil, rope, frame=None, defer_nav: bool = False):
         st = self.stats
         last = self._t_last
         if last is not None and 0 < t < last and last - t <= self.config.time_jump_s * 1e6:
@@ -381,9 +429,12 @@ class Autopilot:
                 self._next_ctrl = t
             else:
                 self._interval = t - last
-        if not self._navigate(t, frame):
+        deferred = defer_nav and not self.on_estimator and frame is not None and self.navigator is not None
+        if deferred:
+            self._deferred = (frame, self.mode in GROUND_MODES)     # finish_step: as _navigate would
+        elif not self._navigate(t, frame):
             self._t_last = t
-            return self._answer(t)
+            return self._answer_key(t) if defer_nav else self._answer(t)
         meas = self.meas
         meas[0:13] = self._nav
         if self._rope_ok:
@@ -400,12 +451,12 @@ class Autopilot:
             self._autostart()
         if self._next_ctrl is None or t >= self._next_ctrl:
             self._control_step(t)
-        if self.navigator is not None and frame is not None:
+        if self.navigator is not None and frame is not None and not deferred:
             # after this step's command, as the in-process fast path can only do it (its
             # compiled chunk flies the row in which a fault rose): the failsafe's mode change
             # applies from the next control step in both
             self._check_nav_fault()
-        return self._answer(t)
+        return self._answer_key(t) if defer_nav else self._answer(t)
 
     def _decode_into(self, hil, rope) -> str | None:
         """The measurement of this state into self._nav (13) and self._rel (6), or the reason it
@@ -440,11 +491,26 @@ class Autopilot:
         return None
 
     def _answer(self, t: int):
-        flag = _ARMED_FLAG if self.mode in ARMED_MODES else 0
-        out = mav.MAVLink_hil_actuator_controls_message(t, self._controls, flag, LOCKSTEP_FLAG)
+        """The answer as a HIL_ACTUATOR_CONTROLS message (kept for a re-send of state t)."""
+        key = self._answer_key(t)
+        out = mav.MAVLink_hil_actuator_controls_message(t, key[1], key[2], LOCKSTEP_FLAG)
         if t == self._t_last:
             self._out = out
         return out
+
+    def _answer_key(self, t: int):
+        """The answer as (time_usec, controls, armed flag), kept for a re-send of state t."""
+        key = (t, self._controls, _ARMED_FLAG if self.mode in ARMED_MODES else 0)
+        if t == self._t_last:
+            self._out_key, self._out = key, None
+        return key
+
+    def _cached_answer(self):
+        """The answer to state _t_last again, as a message."""
+        if self._out is None:
+            t, controls, flag = self._out_key
+            self._out = mav.MAVLink_hil_actuator_controls_message(t, controls, flag, LOCKSTEP_FLAG)
+        return self._out
 
     def _dt_us(self) -> int:
         iv = self._interval
@@ -671,7 +737,7 @@ class Autopilot:
         t = self.t_us + n * per
         self.t_us = self._t_last = t
         self._next_ctrl = t + per
-        self._out = None
+        self._out = self._out_key = None
         if landing is not None:
             self._after_command(*landing, per)
         if self.navigator is not None:

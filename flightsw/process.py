@@ -36,6 +36,7 @@ import numpy as np
 from protocol import mavlink_vamex as mav
 from protocol.fast_exit import run_and_exit
 from protocol.hot_codec import parse_frames
+from protocol.hot_encode import geodesy_constants
 from protocol.link_zenoh import open_session, session_options
 from protocol.links import LinkError, open_link
 from protocol.missions import MissionFileError, load_mission
@@ -46,7 +47,7 @@ from protocol.timing_stats import TimingStats
 from protocol.wakeup import install_signal_wakeup
 
 from .control import controller as C
-from .autopilot import Autopilot, command_step_into
+from .autopilot import Autopilot, answer_values, command_step_into
 from .autopilot_config import DEFAULT_AUTOPILOT, AutopilotConfigError, load_autopilot_config
 from .services.commands import CommandHandler
 from .control.controller_params import DEFAULT_CONTROLLER, ControllerParamsError, load_controller_params
@@ -62,6 +63,7 @@ COMPONENT_ID = mav.MAV_COMP_ID_AUTOPILOT1
 ID_HIL_STATE = mav.MAVLINK_MSG_ID_HIL_STATE_QUATERNION
 ID_ROPE_STATE = mav.MAVLINK_MSG_ID_ROPE_STATE
 ID_ACTUATOR_SCALE = mav.MAVLINK_MSG_ID_HIL_ACTUATOR_SCALE
+ID_ACTUATOR_CONTROLS = mav.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS
 # the messages of a step before its HIL_STATE_QUATERNION: into the FrameAssembler
 SENSOR_IDS = frozenset(MESSAGE_BITS) | {mav.MAVLINK_MSG_ID_SENSOR_STEP}
 SIM_WAIT_S = 0.005          # longest wait for the simulator before the ground stations are polled
@@ -125,6 +127,7 @@ class FlightSoftware:
         self.work_n = 0
         self.on_sim_ns = 0        # everything done with the simulator's messages (the answer included)
         self.send_ns = 0
+        self.answer_ns = 0        # compiled steps: from the datagram's decode to the answer sent
         # own work per exchange for --stats, in fixed memory (a list grew 33 bytes an exchange)
         self.timings: TimingStats | None = TimingStats() if keep_timings else None
         self.signer: Signer | None = None
@@ -135,6 +138,8 @@ class FlightSoftware:
             self.sim.light = True      # the lockstep messages as hot_codec.LightMessage (issue 12)
             # each ordinary step datagram in one compiled call (protocol/hot_decode.py)
             self.compiled_step = bool(compiled_step) and self.sim.light_parsing
+            if self.compiled_step:     # ... and its truth numbers (Autopilot.step_truth)
+                self.frames.truth_geodesy = geodesy_constants(ap.origin)
             for url in gcs_urls:
                 self.gcs.append(self._open(url))
         except Exception:
@@ -256,13 +261,17 @@ class FlightSoftware:
         if got is None:
             return False
         frame, state_pos, frames = got
-        hil, rope = parse_frames(chunk[state_pos:], None, light=True)[0]
-        self.sim.parsed(chunk, frames, time.perf_counter_ns() - t0)
         self.fast_steps += 1
         self._rope_seen = True
         self._pending_since = now
         try:
-            self._exchange(hil, rope, frame, now)
+            if fa.truth_ok:
+                self.sim.parsed(chunk, frames, time.perf_counter_ns() - t0)
+                self._exchange_truth(fa.truth, frame, chunk, state_pos, now, t0)
+            else:                          # a truth value the autopilot refuses: it says why
+                hil, rope = parse_frames(chunk[state_pos:], None, light=True)[0]
+                self.sim.parsed(chunk, frames, time.perf_counter_ns() - t0)
+                self._exchange(hil, rope, frame, now)
         except Exception as e:             # as _on_sim: nothing the simulator sends may stop the vehicle
             self.sim_errors += 1
             if self.verbose:
@@ -330,6 +339,29 @@ class FlightSoftware:
                                    f"SENSOR_STEP not answered (#{n}); is the simulator's --sensors on?"))
             self._flush_events()
 
+    def _exchange_truth(self, truth, frame, chunk: bytes, state_pos: int, now: float, t_rx: int) -> None:
+        """_exchange for a step whose truth numbers the compiled decoder gave (Autopilot.step_truth):
+        the answer goes out first; the navigator's step (on truth navigation), the two truth
+        messages for telemetry and the telemetry itself follow it."""
+        t0 = time.perf_counter_ns()
+        ap = self.ap
+        t_state = self.frames.last_closed         # the step decode_whole_step closed
+        try:
+            key = ap.step_truth(t_state, truth, frame)
+            if key is None:                   # a late copy of an older state: no answer
+                return
+            sim = self.sim
+            data = sim.pack_values(ID_ACTUATOR_CONTROLS, answer_values(key))
+            t1 = time.perf_counter_ns()
+            sim.send(data, 1)
+            t2 = time.perf_counter_ns()
+            self.answer_ns += t2 - t_rx
+        finally:
+            ap.finish_step()
+        if ap.t_us == t_state:
+            ap.hil, ap.rope = parse_frames(chunk[state_pos:], None, light=True)[0]
+        self._after_answer(t_state, now, t0, t1, t2)
+
     def _exchange(self, hil, rope, frame, now: float) -> None:
         t0 = time.perf_counter_ns()
         ap = self.ap
@@ -342,8 +374,14 @@ class FlightSoftware:
         t1 = time.perf_counter_ns()
         sim.send(self._last_bytes, 1)
         t2 = time.perf_counter_ns()
+        self._after_answer(hil.time_usec, now, t0, t1, t2)
+
+    def _after_answer(self, t_state: int, now: float, t0: int, t1: int, t2: int) -> None:
+        """What follows an answer: HIL freshness, telemetry due in simulated time, events; and the
+        work counters (t0 start, t1 packed, t2 sent)."""
+        ap = self.ap
         t = ap.t_us
-        if t is not None and t == hil.time_usec:
+        if t is not None and t == t_state:
             self._hil_wall = now
             if not self._hil_fresh:
                 self._set_fresh(True)
@@ -488,6 +526,8 @@ class FlightSoftware:
         # the link's parse runs inside _on_sim_chunks with the compiled step, before _on_sim without
         parse_ns = self.sim.parse_ns if self.sim is not None and not self.compiled_step else 0
         s += f"; steps decoded whole (compiled) {self.fast_steps} of {st.exchanges}"
+        if self.fast_steps:       # the critical path: what the simulator waits for, the wire aside
+            s += f"; answer latency (decode to sent) {self.answer_ns / self.fast_steps / 1000.0:.1f} us"
         # the whole of it, waiting excluded (bench/lockstep.py reads this)
         return s + (f"; work per exchange (parse, sensor frames, step, send) "
                     f"{(parse_ns + self.on_sim_ns) / n / 1000.0:.1f} us")

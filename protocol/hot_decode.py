@@ -5,7 +5,9 @@ SENSOR_STEP, HIL_STATE_QUATERNION, ROPE_STATE. Message by message, the flight so
 each sensor message into a dict (protocol/codec.py) and protocol/sensor_messages.FrameAssembler
 files them until the state closes the step (about 80 us per exchange). ``decode_step_into``
 checks and decodes the whole datagram in one compiled call and writes the frame that
-FrameAssembler would close; the two truth messages stay hot_codec light messages.
+FrameAssembler would close. Given the origin's geodesy constants, it also decodes the two truth
+messages into the 19 numbers the autopilot's controller reads (Autopilot._decode_into, bit for
+bit); the light messages of the two stay for telemetry, built after the answer has gone.
 
 It takes only the ordinary datagram: unsigned MAVLink 2 frames with good CRCs, all from the
 vehicle's system, each sensor message at most once, then SENSOR_STEP listing exactly those, then
@@ -27,11 +29,11 @@ from numba import njit
 from protocol import codec
 from protocol import sensor_frame as F
 from protocol.hot_encode import (
-    BR_COUNT, BR_IDS, BR_RANGES, BR_TIME, BR_VALID, DS_CUR, DS_MAX, DS_MIN, DS_MS, DS_QUALITY, HQ_TIME, HS_BITS,
-    HS_P, HS_TIME, HS_XACC, HS_XGYRO, MAX_ITEMS, N_SLOTS, OF_DIST, OF_DT, OF_QUALITY, OF_TIME, OF_X, OF_Y,
-    RN_CHI, RN_FLAGS, RN_GAMMA, RN_TENSION, RN_TIME, RS_TIME, S_BEACONS, S_DISTANCE, S_FLOW, S_HIL_SENSOR,
-    S_HIL_STATE, S_ROPE_SENSOR, S_ROPE_STATE, S_SENSOR_STEP, SLOT_BITS, SLOT_TABLE, SS_COUNT, SS_MESSAGES,
-    SS_TIME, TYPE_TABLE, _x25,
+    BR_COUNT, BR_IDS, BR_RANGES, BR_TIME, BR_VALID, DS_CUR, DS_MAX, DS_MIN, DS_MS, DS_QUALITY, HQ_ALT, HQ_LAT,
+    HQ_LON, HQ_P, HQ_Q, HQ_Q0, HQ_R, HQ_TIME, HQ_VX, HS_BITS, HS_P, HS_TIME, HS_XACC, HS_XGYRO, MAX_ITEMS,
+    N_SLOTS, OF_DIST, OF_DT, OF_QUALITY, OF_TIME, OF_X, OF_Y, RN_CHI, RN_FLAGS, RN_GAMMA, RN_TENSION, RN_TIME,
+    RS_TIME, RS_X, S_BEACONS, S_DISTANCE, S_FLOW, S_HIL_SENSOR, S_HIL_STATE, S_ROPE_SENSOR, S_ROPE_STATE,
+    S_SENSOR_STEP, SLOT_BITS, SLOT_TABLE, SS_COUNT, SS_MESSAGES, SS_TIME, TYPE_TABLE, _x25,
 )
 from protocol.hot_codec import LAYOUTS
 from protocol.sensor_messages import ALL_BITS, CLOSED
@@ -52,7 +54,9 @@ _ROPE_ANGLES, _ROPE_TENSION, _ROPE_SAT = (codec.ROPE_SENSOR_ANGLES_VALID, codec.
 _VALID_WORDS = (F.F_IMU_VALID, F.F_BARO_VALID, F.F_ALT_VALID, F.F_FLOW_VALID, F.F_ROPE_FLAGS, F.F_BEACON_COUNT)
 
 # info[] written by decode_step_into
-I_TIME, I_SENSOR_MESSAGES, I_FRAMES, I_STATE_POS, I_IMU_DROPPED, N_INFO = range(6)
+I_TIME, I_SENSOR_MESSAGES, I_FRAMES, I_STATE_POS, I_IMU_DROPPED, I_TRUTH, N_INFO = range(7)
+# truth[] written by decode_step_into: navigation state 13 (r, v, q, omega), balloon relative state 6
+N_TRUTH = 19
 # why a datagram went the message-by-message way (negative statuses)
 NOT_ORDINARY, CODEC_DECIDES = -1, -2
 
@@ -227,10 +231,66 @@ def imu_interval_us(t, period_us, last_closed, period_seen):
 
 
 @njit(cache=True)
-def decode_step_into(data, sysid, period_us, last_closed, period_seen, frame, info):
+def geodetic_to_ned_into(lat_deg, lon_deg, h_m, g, out):
+    """protocol/geodesy.geodetic_to_ned (geodetic_to_ecef, then ecef_to_ned) with the same
+    operations in the same order, into out[0:3]; g = hot_encode.geodesy_constants(origin)."""
+    lat, lon = math.radians(lat_deg), math.radians(lon_deg)
+    a, e2 = g[12], g[13]
+    sl, cl = math.sin(lat), math.cos(lat)
+    n = a / math.sqrt(1.0 - e2 * sl * sl)
+    x = (n + h_m) * cl * math.cos(lon)
+    y = (n + h_m) * cl * math.sin(lon)
+    z = (n * (1.0 - e2) + h_m) * sl
+    dx, dy, dz = x - g[0], y - g[1], z - g[2]
+    out[0] = g[3] * dx + g[4] * dy + g[5] * dz
+    out[1] = g[6] * dx + g[7] * dy + g[8] * dz
+    out[2] = g[9] * dx + g[10] * dy + g[11] * dz
+
+
+@njit(cache=True)
+def _nav_truth(v, g, truth):
+    """HIL_STATE_QUATERNION's wire values -> truth[0:13] as Autopilot._decode_into computes them;
+    False where it would name a fault (then its Python decides and says why)."""
+    q0, q1, q2, q3 = v[HQ_Q0], v[HQ_Q0 + 1], v[HQ_Q0 + 2], v[HQ_Q0 + 3]
+    wx, wy, wz = v[HQ_P], v[HQ_Q], v[HQ_R]
+    lat, lon = v[HQ_LAT], v[HQ_LON]
+    if not math.isfinite(q0 + q1 + q2 + q3 + wx + wy + wz):
+        return False
+    if not (-900_000_000 <= lat <= 900_000_000 and -1_800_000_000 <= lon <= 1_800_000_000):
+        return False
+    qn = q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3
+    if not 0.81 < qn < 1.21:
+        return False
+    geodetic_to_ned_into(lat / 1e7, lon / 1e7, v[HQ_ALT] / 1e3, g, truth)
+    for i in range(3):
+        truth[3 + i] = v[HQ_VX + i] / 100.0
+    truth[6], truth[7], truth[8], truth[9] = q0, q1, q2, q3
+    truth[10], truth[11], truth[12] = wx, wy, wz
+    return True
+
+
+@njit(cache=True)
+def _rope_truth(v, truth):
+    """ROPE_STATE's wire values -> truth[13:19] (x, y, z, vx, vy, vz), with _decode_into's checks."""
+    s = 0.0
+    for i in range(6):
+        s += v[RS_X + i]
+    if not math.isfinite(s + v[RS_X + 6] + v[RS_X + 7] + v[RS_X + 8] + v[RS_X + 9]):
+        return False
+    if v[RS_X + 6] < 0.0:
+        return False
+    for i in range(6):
+        truth[13 + i] = v[RS_X + i]
+    return True
+
+
+@njit(cache=True)
+def decode_step_into(data, sysid, period_us, last_closed, period_seen, frame, info, g, truth):
     """One ordinary step datagram (module docstring) -> frame (filled as FrameAssembler closes
     it after a step closed at last_closed, with its period_us and period_seen; -1 for None) and
-    info: [time, sensor messages, frames, offset of HIL_STATE_QUATERNION, IMU mean dropped].
+    info: [time, sensor messages, frames, offset of HIL_STATE_QUATERNION, IMU mean dropped, truth
+    decoded]. With g (geodesy_constants; an empty array: not asked) the two truth messages go into
+    truth[0:19] and info[I_TRUTH] = 1, or 0 where Autopilot._decode_into would name a fault.
     Returns 0, or NOT_ORDINARY / CODEC_DECIDES (frame and info are then garbage)."""
     n = data.shape[0]
     vals = np.empty(MAX_ITEMS)
@@ -241,6 +301,8 @@ def decode_step_into(data, sysid, period_us, last_closed, period_seen, frame, in
         frame[k] = 0.0
     frame[F.F_IMU_DT] = 0.0
     info[I_IMU_DROPPED] = 0
+    want_truth = g.shape[0] > 0
+    truth_ok = want_truth
     pos = 0
     seen = 0              # slots seen, as bits
     stage = 0             # 0: sensor messages, 1: after SENSOR_STEP, 2: after the state, 3: after ROPE_STATE
@@ -306,10 +368,14 @@ def decode_step_into(data, sysid, period_us, last_closed, period_seen, frame, in
             if stage != 1:
                 return NOT_ORDINARY
             info[I_STATE_POS] = pos
+            if truth_ok:
+                truth_ok = _nav_truth(vals, g, truth)
             stage = 2
         else:
             if stage != 2:
                 return NOT_ORDINARY
+            if truth_ok:
+                truth_ok = _rope_truth(vals, truth)
             stage = 3
         frames += 1
         pos = end + 2
@@ -329,12 +395,14 @@ def decode_step_into(data, sysid, period_us, last_closed, period_seen, frame, in
     info[I_TIME] = t
     info[I_SENSOR_MESSAGES] = n_sensor
     info[I_FRAMES] = frames
+    info[I_TRUTH] = 1 if truth_ok else 0
     return 0
 
 
 def close_whole_step(fa, data: bytes, sysid: int):
     """FrameAssembler.decode_whole_step's work: decode, then the assembler's state as if the
-    datagram's messages had been fed one by one."""
+    datagram's messages had been fed one by one. With fa.truth_geodesy set, the truth numbers
+    go into fa.truth and fa.truth_ok says whether they are there."""
     if fa._t is not None:                 # a step half assembled: only the messages can finish it
         return None
     last, seen, period = fa.last_closed, fa._period_seen, fa.period_us
@@ -347,8 +415,9 @@ def close_whole_step(fa, data: bytes, sysid: int):
         data = bytes(data)
     frame = np.empty(F.N_FRAME)
     info = fa._whole_info
+    fa.truth_ok = False
     status = decode_step_into(np.frombuffer(data, np.uint8), sysid, _opt(period), _opt(last), _opt(seen), frame,
-                              info)
+                              info, fa.truth_geodesy, fa.truth)
     if status != 0:
         return None
     t = int(info[I_TIME])
@@ -364,6 +433,7 @@ def close_whole_step(fa, data: bytes, sysid: int):
     c.frames += 1
     fa.last_closed = t
     fa.status = CLOSED
+    fa.truth_ok = bool(info[I_TRUTH])
     return frame, int(info[I_STATE_POS]), int(info[I_FRAMES])
 
 

@@ -33,7 +33,7 @@ from typing import Callable, Iterable
 
 from protocol import mavlink_vamex
 from protocol.frames import FrameParser, RxCounters, count_frames
-from protocol.hot_codec import ParseCounters, pack_message, parse_frames
+from protocol.hot_codec import LAYOUTS, ParseCounters, encode_frame, pack_message, parse_frames
 from protocol.signing import LinkSigning, Signer, accept_nothing
 from protocol.wakeup import Inbox, signal_count, wait_readable
 
@@ -174,6 +174,22 @@ class Link(ABC):
             mav.seq = (mav.seq + 1) % 256
         self._packed = len(out)
         return b"".join(out)
+
+    def pack_values(self, msg_id: int, values) -> bytes:
+        """pack() of the one lockstep message (protocol/hot_codec.LAYOUTS) whose wire values
+        these are, without building its message object: the same bytes and sequence numbers."""
+        if self._signer is not None:
+            return self.pack((LAYOUTS[msg_id].message(values),))
+        mav = self.mav
+        try:
+            frame = encode_frame(msg_id, values, mav.seq, mav.srcSystem, mav.srcComponent)
+        except Exception:  # as pack(): a value out of its wire range leaves the message out
+            self.stats.tx_unpackable += 1
+            self._packed = 0
+            return b""
+        mav.seq = (mav.seq + 1) % 256
+        self._packed = 1
+        return frame
 
     def send_messages(self, msgs: Iterable) -> bytes:
         """Pack messages and send them together in ONE send; returns the bytes (e.g. for a tlog)."""

@@ -201,6 +201,11 @@ class FrameAssembler:
         from protocol import hot_decode       # (it imports this module: not at the top)
         self._close_whole = hot_decode.close_whole_step
         self._whole_info = np.zeros(hot_decode.N_INFO, dtype=np.int64)
+        # decode_whole_step's truth numbers: asked for by setting truth_geodesy to
+        # hot_encode.geodesy_constants(origin) (the flight software does)
+        self.truth_geodesy = np.empty(0)
+        self.truth = np.empty(hot_decode.N_TRUTH)
+        self.truth_ok = False
         self.reset()
 
     def reset(self) -> None:

@@ -193,3 +193,76 @@ def test_garbage_times_never_compile_another_version():
         assert fa.decode_whole_step(datagram(enc, rng, 8000), SYS) is None
     assert FrameAssembler().decode_whole_step(bytearray(datagram(enc, rng, 0)), SYS) is not None
     assert len(hot_decode.decode_step_into.signatures) == before
+
+
+def _autopilot_truth(data, state_pos):
+    """What the autopilot decodes from the step's two truth messages (Autopilot._decode_into):
+    the 19 numbers, or None with the fault it names."""
+    from flightsw.autopilot import Autopilot
+    from flightsw.control.controller_params import load_controller_params
+    from protocol.hot_codec import parse_frames
+    ap = _autopilot_truth.ap = getattr(_autopilot_truth, "ap", None) or Autopilot(load_controller_params())
+    hil, rope = parse_frames(data[state_pos:], None, light=True)[0]
+    fault = ap._decode_into(hil, rope)
+    return None if fault is not None else np.array(ap._nav + ap._rel)
+
+
+def _truth_message(rng, t_us, x, out):
+    """HIL_STATE_QUATERNION and ROPE_STATE with one value the autopilot refuses, or none."""
+    hil = codec.encode_hil_state(t_us, x[0:3], x[3:6], x[6:10], x[10:13], out[0:3], MARS_ORIGIN)
+    rope = codec.encode_rope_state(t_us, out[3:6], out[6:9], *out[9:13])
+    what = int(rng.integers(0, 8))
+    if what == 0:
+        hil.attitude_quaternion = [math.nan, 0.0, 0.0, 0.0]
+    elif what == 1:
+        hil.yawspeed = math.inf
+    elif what == 2:
+        hil.attitude_quaternion = [q * float(rng.choice([0.85, 0.95, 1.05, 1.15])) for q in hil.attitude_quaternion]
+    elif what == 3:
+        hil.lat = int(rng.choice([900_000_001, -900_000_001, 899_999_999]))
+    elif what == 4:
+        hil.lon = int(rng.choice([1_800_000_001, -1_800_000_001, -1_799_999_999]))
+    elif what == 5:
+        rope.length = float(rng.choice([-0.5, 0.0, math.nan]))
+    elif what == 6:
+        setattr(rope, str(rng.choice(["vx", "tension", "chi"])), float(rng.choice([math.nan, -math.inf])))
+    return hil, rope
+
+
+def test_truth_numbers_are_the_autopilots():
+    """The 19 truth numbers decoded in the compiled step are bit for bit what the autopilot's
+    Python decodes from the two messages, and every state it refuses is left to it."""
+    from protocol.hot_decode import N_TRUTH
+    rng = np.random.default_rng(21)
+    enc = hot_encode.StepEncoder(MARS_ORIGIN, WIRE)
+    pk = mv.MAVLink(None, srcSystem=SYS, srcComponent=51)
+    fa = FrameAssembler()
+    fa.truth_geodesy = hot_encode.geodesy_constants(MARS_ORIGIN)
+    ok = refused = 0
+    for k in range(3000):
+        t = 4000 * (k + 1)
+        x, out = random_state(rng)
+        data = datagram(enc, rng, t)
+        if k % 3 == 0:        # the truth messages replaced: some of them refused
+            parts = _frames_of(data)
+            hil, rope = _truth_message(rng, t, x, out)
+            data = b"".join(parts[:-2]) + hil.pack(pk) + rope.pack(pk)
+        got = fa.decode_whole_step(data, SYS)
+        assert got is not None
+        want = _autopilot_truth(data, got[1])
+        if want is None:
+            assert not fa.truth_ok
+            refused += 1
+        else:
+            assert fa.truth_ok and fa.truth.shape == (N_TRUTH,)
+            assert np.array_equal(fa.truth, want), (k, fa.truth - want)
+            ok += 1
+    assert ok > 2000 and refused > 250
+
+
+def test_truth_not_asked_is_not_decoded():
+    rng = np.random.default_rng(22)
+    enc = hot_encode.StepEncoder(MARS_ORIGIN, WIRE)
+    fa = FrameAssembler()
+    assert fa.decode_whole_step(datagram(enc, rng, 4000), SYS) is not None
+    assert not fa.truth_ok

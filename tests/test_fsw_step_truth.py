@@ -1,0 +1,107 @@
+"""Autopilot.step_truth (vamex-fsw's compiled step, issue 12) against Autopilot.step: the same
+datagrams of a real flight, decoded whole with the truth numbers on one side and as light
+messages on the other, give the same answers and leave the same navigator, bit for bit, although
+on truth navigation step_truth steps the navigator only after the answer (finish_step)."""
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from flightsw.autopilot import Autopilot, answer_values
+from flightsw.autopilot_config import load_autopilot_config
+from flightsw.control.controller_params import load_controller_params
+from flightsw.navigation.navigator import Navigator
+from protocol import mavlink_vamex as mv
+from protocol.hot_codec import LAYOUTS, parse_frames
+from protocol.hot_encode import geodesy_constants
+from protocol.missions import load_mission
+from protocol.sensor_messages import FrameAssembler
+from simulator import plant
+from simulator.lockstep import Lockstep
+from simulator.params import DEFAULT_VEHICLE, load_vehicle
+from simulator.sensors.suite import SensorSuite
+
+ROOT = Path(__file__).resolve().parent.parent
+SYS = 1
+
+
+def _wire(msg):
+    """The answer packed and parsed as the link would carry it."""
+    return mv.MAVLink(None).decode(bytearray(msg.pack(mv.MAVLink(None, srcSystem=SYS, srcComponent=1))))
+
+
+def _autopilot(navigation):
+    cfg, limits = load_autopilot_config(navigation=navigation)
+    return Autopilot(load_controller_params(), cfg, limits,
+                     mission=load_mission(ROOT / "missions" / "short_hop.plan"), navigator=Navigator())
+
+
+def _nav_state(ap):
+    return [a.copy() for a in ap.navigator.arrays()] + [ap.navigator.meas.copy()]
+
+
+@pytest.mark.parametrize("navigation", ["truth", "estimator"])
+def test_step_truth_answers_and_navigates_as_step(navigation):
+    vp = load_vehicle(DEFAULT_VEHICLE)
+    p = plant.pack(vp)
+    ls = Lockstep(vp, period_us=4000, end_time_us=30_000_000, log=False, p=p, sensors=SensorSuite(p, 7))
+    fast, slow = _autopilot(navigation), _autopilot(navigation)
+    fa_fast, fa_slow = FrameAssembler(), FrameAssembler()
+    fa_fast.truth_geodesy = geodesy_constants(fast.origin)
+    for ap in (fast, slow):
+        ap.check_actuator_scale(ls.scale_message())
+    fa_fast.require_announcement = fa_slow.require_announcement = navigation == "estimator"
+    lay = LAYOUTS[mv.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS]
+    steps = 0
+    seq = 0
+    while not ls.end_reached:
+        got = ls.state_datagram(seq, SYS, 25)
+        if got is None:                       # the first exchange: through the codec for both
+            msgs = [m for m in ls.state_messages() if m.get_type() != "HIL_ACTUATOR_SCALE"]
+            pk = mv.MAVLink(None, srcSystem=SYS, srcComponent=25)
+            data = b"".join(m.pack(pk) for m in msgs)
+        else:
+            data = got[0]
+        seq = (seq + 10) % 256
+        if steps >= 400 and not slow.armed:   # commands between exchanges, as from a ground station
+            results = [ap.arm(hil_fresh=True)[0] for ap in (fast, slow)]    # (on the estimator: once
+            assert results[0] == results[1]                                 # it has aligned)
+            if results[0] == 0:               # the mode changes at the next control step
+                assert fast.start_mission()[0] == slow.start_mission()[0] == 0
+        whole = fa_fast.decode_whole_step(data, SYS)
+        ref = fa_slow.decode_whole_step(data, SYS)
+        if whole is None:
+            answer = slow_answer = None
+            for m in parse_frames(data, None, light=True)[0]:
+                closed = fa_fast.feed(m) if m.get_msgId() != mv.MAVLINK_MSG_ID_ROPE_STATE else None
+                fa_slow.feed(m) if m.get_msgId() != mv.MAVLINK_MSG_ID_ROPE_STATE else None
+            hil, rope = parse_frames(data, None, light=True)[0][-2:]
+            answer = fast.step(hil, rope, closed)
+            slow_answer = slow.step(hil, rope, closed)
+            assert answer.controls == slow_answer.controls
+            ls.handle(_wire(answer))
+        else:
+            assert fa_fast.truth_ok
+            frame, state_pos, _ = whole
+            hil, rope = parse_frames(data[state_pos:], None, light=True)[0]
+            key = fast.step_truth(fa_fast.last_closed, fa_fast.truth, frame)
+            values = answer_values(key)           # what vamex-fsw sends, as the message would pack
+            want = slow.step(hil, rope, ref[0])
+            assert values == lay.values_of(want)
+            if navigation == "truth":             # the estimate waits for the answer ...
+                assert fast._deferred is not None
+            fast.finish_step()                    # ... and is then the same
+            for a, b in zip(_nav_state(fast), _nav_state(slow)):
+                np.testing.assert_array_equal(a, b)
+            ls.handle(_wire(lay.message(values)))
+            steps += 1
+        ls.step()
+    assert steps >= 7400
+    assert fast.mode == slow.mode and fast.stats == slow.stats
+    assert fast.t_us == slow.t_us and fast.meas.tolist() == slow.meas.tolist()
+    assert slow.navigator.aligned
+    # it took off and landed: the touchdown changes the mode inside a control step, after the
+    # navigator's step on the ground flag of the mode before it
+    if navigation == "truth":             # (on the estimator it aligns first: no landing by then)
+        assert any("touchdown" in text for _, text in slow.events), slow.events
+    assert fast.events == slow.events
