@@ -74,7 +74,18 @@ _F6 = struct.Struct("<6f")
 _ZEROS10 = [0.0] * 10
 _ZERO_CONTROLS = [0.0] * 16
 _ARMED_FLAG = mav.MAV_MODE_FLAG_SAFETY_ARMED
+# flying on the trajectory generator: the modes Autopilot._quick_step steps
+GENERATOR_MODES = frozenset({Mode.TAKEOFF, Mode.MISSION, Mode.HOLD, Mode.LAND, Mode.RTL})
 _NAN = math.nan
+
+
+@njit(cache=True, error_model="numpy")
+def command_from_into(src, x, p, meas, r_c, yaw_rate_c, dt, w2, u, sig, controls) -> bool:
+    """command_step_into on the measurement src (the 19 numbers of controller.M_*: the decoded
+    truth, or the navigator's estimate), copied into meas first (Autopilot._quick_step)."""
+    for i in range(C.N_MEAS):
+        meas[i] = src[i]
+    return command_step_into(x, p, meas, r_c, yaw_rate_c, dt, w2, u, sig, controls)
 
 
 @njit(cache=True, error_model="numpy")
@@ -184,6 +195,7 @@ class Autopilot:
         self._sp: Setpoint | None = None             # the last accepted offboard setpoint ...
         self._sp_us: int | None = None               # ... and its simulated arrival time
         self.offboard_refused = 0                    # setpoints refused (reported at 1, 10, 100, ...)
+        self.quick_steps = 0                         # states answered by _quick_step
         self._c6 = np.zeros(6)
         self.stats = AutopilotStats()
         self.events: list[tuple[int, str]] = []      # (MAV_SEVERITY, text) for STATUSTEXT
@@ -220,6 +232,8 @@ class Autopilot:
         self._out = None                    # the last answer's message, built when asked (_cached_answer)
         self._out_key = None                # the last answer: (time_usec, controls, armed flag)
         self._deferred = None               # (frame, at rest): the navigator's step after the answer
+        self._check_deferred = False        # the navigator's fault word to check after the answer
+        self._peek = None                   # the generator's next output, evaluated after the answer
         self._ground_us = 0
         self._touch_us = 0
         self.hil = None                     # last good HIL_STATE_QUATERNION (telemetry)
@@ -306,6 +320,8 @@ class Autopilot:
         on the frame waits for finish_step(), which the shell calls once the answer has gone:
         the controller does not read the estimate then, so nothing computed changes, and the
         estimator's 20 us leave the exchange's critical path."""
+        if self._quick(t, frame):
+            return self._quick_step(t, truth, frame)
         st = self.stats
         st.exchanges += 1
         if t == self._t_last and self._out_key is not None:
@@ -321,15 +337,74 @@ class Autopilot:
             return None
         return self._out_key
 
+    def _quick(self, t: int, frame) -> bool:
+        """Is state t an ordinary exchange of a flight on the trajectory generator, on which
+        _step_decoded would do nothing but the control step and its bookkeeping? The next
+        period after the last state, the control step due, no command waiting, no heading to
+        hold, the generator's next output already evaluated (finish_step)."""
+        last = self._t_last
+        per = self.period_us
+        return (self._peek is not None and frame is not None and last is not None and t - last == per
+                and self._interval == per and self._next_ctrl == t and not self._ops
+                and self.mode in GENERATOR_MODES and self._yaw_target is None and self.navigator is not None
+                and not self._autostart_pending and per <= self.config.time_jump_s * 1e6)
+
+    def _quick_step(self, t: int, truth, frame):
+        """step_truth on an ordinary exchange (_quick): what _step_decoded and _control_step do
+        there, in their order, without their branches; the generator's output is the one
+        evaluated after the last answer, and the fault check waits for finish_step, as on
+        truth navigation the navigator's step does. tests/test_fsw_step_truth.py compares it
+        with step()."""
+        st = self.stats
+        st.exchanges += 1
+        self.quick_steps += 1
+        per = self.period_us
+        self._interval = per
+        if self.on_estimator:
+            self.navigator.step(frame, False)          # flying: not at rest (_navigate)
+            src = self.navigator.meas
+        else:
+            self._deferred = (frame, False)
+            src = truth
+        self._check_deferred = True
+        self._rope_ok = True
+        self.hil = self.rope = None                    # the shell's, once the answer has gone
+        self._t_last = self.t_us = t
+        self._next_ctrl = t + per                      # _control_step from here
+        st.steps += 1
+        gen = self.gen
+        raw = gen.step_peeked(self._peek, per)
+        self._peek = None
+        if raw is None:
+            raw = gen._step_raw(per)
+        r, v, _a, idx, reached = raw
+        rc, vc = self.r_c, self.v_c
+        rc[0], rc[1], rc[2] = r
+        vc[0], vc[1], vc[2] = v
+        c6 = self._c6
+        if command_from_into(src, self.x, self.p, self.meas, rc, self.yaw_rate_c, per * 1e-6, self.w2, self.u,
+                             self.sig, c6):
+            self._controls = c6.tolist() + _ZEROS10
+        else:
+            self._bad_output(1)
+        self._after_command(reached, idx, per)
+        return self._answer_key(t)
+
     def finish_step(self) -> None:
-        """The part of step_truth left until the answer has gone: the navigator's step (with the
-        mode it would have seen) and the check of its fault word."""
+        """The part of step_truth left until the answer has gone: the navigator's step on truth
+        navigation (with the mode it would have seen), the check of its fault word, and the
+        evaluation of the generator's next output for the next exchange."""
         d = self._deferred
-        if d is None:
-            return
-        self._deferred = None
-        self.navigator.step(d[0], d[1])
-        self._check_nav_fault()
+        if d is not None:
+            self._deferred = None
+            self._check_deferred = False
+            self.navigator.step(d[0], d[1])
+            self._check_nav_fault()
+        elif self._check_deferred:
+            self._check_deferred = False
+            self._check_nav_fault()
+        gen = self.gen
+        self._peek = gen.peek() if gen is not None and self.mode in GENERATOR_MODES else None
 
     def step_measured(self, t: int, meas) -> None:
         """step() for an in-process caller (sitl/closed_loop.py) that has the measurement as

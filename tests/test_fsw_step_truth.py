@@ -97,6 +97,7 @@ def test_step_truth_answers_and_navigates_as_step(navigation):
             steps += 1
         ls.step()
     assert steps >= 7400
+    assert fast.quick_steps > 0.8 * steps and slow.quick_steps == 0     # the flight, not the ground
     assert fast.mode == slow.mode and fast.stats == slow.stats
     assert fast.t_us == slow.t_us and fast.meas.tolist() == slow.meas.tolist()
     assert slow.navigator.aligned

@@ -394,3 +394,36 @@ def test_limits_are_checked():
         TrajectoryLimits.from_table({"accel": 0.4}, "v.toml [trajectory]")
     with pytest.raises(ValueError, match=r"v.toml: TrajectoryLimits.speed_climb_m_s"):
         TrajectoryLimits.from_table({"speed_climb_m_s": -1}, "v.toml")
+
+
+def test_peeked_steps_are_the_steps():
+    """peek() evaluated ahead and step_peeked() give _step_raw's outputs bit for bit over a whole
+    mission with holds, resumes and a landing; a peek made stale by a change is refused."""
+    items = _mixed_items()
+    ref, gen = TrajectoryGenerator(items, LIM), TrajectoryGenerator(items, LIM)
+    used = refused = 0
+    for k in range(40_000):
+        for g in (ref, gen):                  # commands between steps, as a ground station sends them
+            if k == 3000:
+                g.hold()
+            elif k == 5000:
+                g.resume()
+            elif k == 16000:
+                g.land()
+        peek = gen.peek() if k % 7 else None     # sometimes none: the ordinary step
+        if k in (2999, 15999) and peek is not None:
+            gen2_stale = peek
+        want = ref._step_raw(4000)
+        got = gen.step_peeked(peek, 4000) if peek is not None else None
+        if got is None:
+            got = gen._step_raw(4000)
+        else:
+            used += 1
+        assert got == want, k
+        if k in (3000, 16000):               # the peek of the step before the command is stale now
+            assert gen.step_peeked(gen2_stale, 4000) is None
+            refused += 1
+        if ref.landed and ref.paused is None and k > 20000:
+            break
+    assert used > 0.8 * k and refused == 2 and ref.landed
+    assert gen.peek()[1:] == ref.peek()[1:] and gen.time_us == ref.time_us

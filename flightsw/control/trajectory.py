@@ -300,6 +300,29 @@ class TrajectoryGenerator:
         r, v, _a, idx, ev = self._step_raw(int(dt_us))
         return TrajectoryOutput(np.array(r), np.array(v), idx, ev)
 
+    def peek(self):
+        """What the next step will output if it is an ordinary one (the current phase goes on,
+        no event pending), evaluated now: (phase, t_us, r, v, a); None otherwise. step_peeked
+        takes it in place of evaluating again: vamex-fsw evaluates after it has answered."""
+        t = self._t_next
+        ph = self._phase
+        if self._events or (ph.end_us is not None and t >= ph.end_us):
+            return None
+        r, v, a = ph.eval(t)
+        return ph, t, r, v, a
+
+    def step_peeked(self, peek, dt_us: int):
+        """_step_raw(dt_us) given a peek() made since the last step: the same output without
+        evaluating again (a phase's eval is a function of time only); None, with nothing done,
+        if the generator has changed since (stepped, another phase, an event, a resume)."""
+        ph, t, r, v, a = peek
+        if (ph is not self._phase or t != self._t_next or self._events or dt_us <= 0
+                or (ph.end_us is not None and t >= ph.end_us)):
+            return None
+        self._last = (t, r, v, a)
+        self._t_next = t + dt_us
+        return r, v, a, self._current_seq(), ()
+
     def hold(self) -> None:
         self._stop_then([("hold",)], "hold")
 
