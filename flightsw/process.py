@@ -47,7 +47,7 @@ from protocol.timing_stats import TimingStats
 from protocol.wakeup import install_signal_wakeup
 
 from .control import controller as C
-from .autopilot import Autopilot, answer_values, command_step_into
+from .autopilot import Autopilot, answer_values, command_from_into, command_step_into
 from .autopilot_config import DEFAULT_AUTOPILOT, AutopilotConfigError, load_autopilot_config
 from .services.commands import CommandHandler
 from .control.controller_params import DEFAULT_CONTROLLER, ControllerParamsError, load_controller_params
@@ -558,6 +558,8 @@ def _warm_up(ap: Autopilot) -> None:
     sig = np.zeros(C.N_SIGNAL)
     command_step_into(x, ap.p, meas, np.array([0.0, 0.0, -0.2]), float(ap.yaw_rate_c), ap.period_us * 1e-6,
                       float(ap.w2), u, sig, np.zeros(6))
+    command_from_into(meas.copy(), x, ap.p, meas, np.array([0.0, 0.0, -0.2]), float(ap.yaw_rate_c),
+                      ap.period_us * 1e-6, float(ap.w2), u, sig, np.zeros(6))     # Autopilot._quick_step's
     FrameAssembler().decode_whole_step(bytes(32), 1)    # the compiled step decoder (declines this)
     nav = ap.navigator
     if nav is not None:                  # the navigator's compiled step, then a fresh start

@@ -357,15 +357,21 @@ def decode_rotor_commands(msg, omega_max: float) -> tuple[tuple[float, ...], boo
     the six omega_c,i^2 (rad^2/s^2) as floats, the numbers of decode_actuator_controls without
     its arrays (the same float64 products). The same CodecError for controls[0..5] outside [0, 1]."""
     _check_type(msg, "HIL_ACTUATOR_CONTROLS")
+    return rotor_commands(msg.controls, msg.mode, omega_max)
+
+
+def rotor_commands(controls, mode: int, omega_max: float) -> tuple[tuple[float, ...], bool]:
+    """decode_rotor_commands on HIL_ACTUATOR_CONTROLS' controls and mode fields themselves
+    (the simulator's decode of a raw answer, simulator/lockstep.Lockstep.take_answer)."""
     w2 = _omega_max_sq(omega_max)
-    c = msg.controls[:N_ROTORS]
+    c = controls[:N_ROTORS]
     try:
         ok = len(c) == N_ROTORS and all(0.0 <= v <= 1.0 for v in c)       # NaN fails the test too
     except TypeError:
         ok = False
     if not ok:
         raise CodecError(f"HIL_ACTUATOR_CONTROLS.controls[0..5] not in [0, 1]: {list(c)}")
-    return tuple(float(v) * w2 for v in c), bool(msg.mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+    return tuple(float(v) * w2 for v in c), bool(mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
 
 
 # --- HIL_ACTUATOR_SCALE (#61010, vamex dialect): simulator -> flight software -> ground station

@@ -30,6 +30,7 @@ from numba import njit
 
 from protocol import codec
 from protocol import mavlink_vamex as mv
+from protocol.hot_codec import LAYOUTS, frame_crc
 from protocol.hot_encode import StepEncoder
 from protocol.sensor_messages import WireSettings, step_messages
 from protocol.geodesy import GeodeticOrigin
@@ -173,6 +174,10 @@ class Counters:
 
 
 _HIL_CONTROLS = mv.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS
+_CONTROLS_ID = _HIL_CONTROLS.to_bytes(3, "little")
+_CONTROLS_CRC_EXTRA = mv.MAVLink_hil_actuator_controls_message.crc_extra
+_CONTROLS_WIRE = LAYOUTS[_HIL_CONTROLS].struct
+_CONTROLS_SIZE = _CONTROLS_WIRE.size
 _COMMAND_LONG = mv.MAVLINK_MSG_ID_COMMAND_LONG
 SHUTDOWN = "shutdown command"
 
@@ -405,24 +410,44 @@ class Lockstep:
         self.counters.ignored += 1
         return []
 
+    def take_answer(self, data: bytes) -> bool:
+        """A datagram that is one unsigned MAVLink 2 HIL_ACTUATOR_CONTROLS frame with a good CRC
+        (the flight software's ordinary answer) taken as handle() takes the message, without
+        parsing it into an object: True. False, with nothing done, for any other datagram:
+        parse it and handle its messages."""
+        n = len(data)
+        if n < 12 or data[0] != 0xFD or data[2] != 0 or n != data[1] + 12 or data[7:10] != _CONTROLS_ID:
+            return False
+        if frame_crc(data[1:n - 2], _CONTROLS_CRC_EXTRA) != data[n - 2:]:
+            return False
+        t0 = time.perf_counter()
+        payload = data[10:n - 2]
+        v = _CONTROLS_WIRE.unpack(payload + bytes(_CONTROLS_SIZE - len(payload)))
+        self.time_codec_s += time.perf_counter() - t0
+        # wire order: time_usec, flags, controls[16], mode
+        self._take_controls(data[5], v[0], v[1], v[2:18], v[18])
+        return True
+
     def _controls(self, msg) -> None:
+        self._take_controls(msg.get_srcSystem(), msg.time_usec, msg.flags, msg.controls, msg.mode)
+
+    def _take_controls(self, src: int, t: int, flags: int, controls, mode: int) -> None:
         c = self.counters
-        if msg.get_srcSystem() != self.vehicle_id:
+        if src != self.vehicle_id:
             c.other_system += 1
             return
-        t = msg.time_usec
         if t != self.t_us or self.has_command:
             if self.t0_us <= t <= self.t_us and (t - self.t0_us) % self.period_us == 0:
                 c.duplicates += 1      # an exchange already answered
             else:
                 c.stale += 1
             return
-        if not msg.flags & codec.LOCKSTEP_FLAG:
+        if not flags & codec.LOCKSTEP_FLAG:
             c.not_lockstep += 1
             return
         t0 = time.perf_counter()
         try:
-            u_c, armed = codec.decode_rotor_commands(msg, self.omega_max)
+            u_c, armed = codec.rotor_commands(controls, mode, self.omega_max)
         except codec.CodecError as exc:
             c.refused += 1
             if self.first_refusal is None:

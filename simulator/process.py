@@ -50,6 +50,7 @@ STOP_NO_PEER = "no flight software"
 STOP_PEER_LOST = "flight software stopped answering"
 
 _perf = time.perf_counter
+_perf_ns = time.perf_counter_ns
 
 
 def default_url(vehicle_id: int) -> str:
@@ -194,6 +195,8 @@ class Shell:
         self.t_start_us = ls.t_us
         self.time_send_s = 0.0
         self.time_recv_s = 0.0
+        self.answers_whole = False   # run_lockstep: answers taken from the raw datagrams (take_answer)
+        self.answers_taken = 0       # ... and how many were (the rest were parsed into messages)
         self.answer_waits = TimingStats()  # per exchange: state sent -> its command received (fixed memory)
         self.time_pace_s = 0.0
         self.next_heartbeat = 0.0
@@ -281,6 +284,20 @@ class Shell:
                 else:
                     ls.counters.ignored += 1
 
+    def _take_chunks(self, chunks) -> None:
+        """Received datagrams in order: the ordinary answer taken whole (Lockstep.take_answer),
+        anything else parsed and handled message by message, as _dispatch does."""
+        link, take = self.link, self.ls.take_answer
+        for chunk in chunks:
+            t0 = _perf_ns()
+            if take(chunk):
+                link.parsed(chunk, 1, _perf_ns() - t0)
+                self.answers_taken += 1
+            else:
+                msgs = link.parse(chunk)
+                if msgs:
+                    self._dispatch(msgs)
+
     def _dispatch(self, msgs) -> None:
         handle = self.ls.handle
         for msg in msgs:
@@ -302,7 +319,10 @@ class Shell:
 
     def run_lockstep(self) -> int:
         ls, link, args = self.ls, self.link, self.args
-        recv, dispatch, send_state = link.recv, self._dispatch, self._send_state
+        send_state = self._send_state
+        # raw datagrams, the ordinary answer taken whole; or the link's parsed messages
+        self.answers_whole = link.light_parsing and ls.compiled_codec
+        recv, dispatch = (link.recv_chunks, self._take_chunks) if self.answers_whole else (link.recv, self._dispatch)
         resend_s, peer_timeout_s = args.resend, args.peer_timeout
         pace = args.speed > 0.0
         wait_add = self.answer_waits.add
@@ -363,7 +383,9 @@ class Shell:
         n = ls.counters.exchanges
         st = self.link.stats
         own = loop_wall - self.time_recv_s - self.time_send_s - self.time_pace_s - ls.time_plant_s
-        parse_s = self.link.parse_ns * 1e-9          # inside the receive time: the work part of it
+        parse_s = self.link.parse_ns * 1e-9
+        # inside the receive time (the work part of it); with answers taken whole, in the shell's own
+        parse_in_recv_s = 0.0 if self.answers_whole else parse_s
         waits = self.answer_waits
         wait_median_us = waits.median() * 1e6 if waits.count else None
         wait_p99_us = waits.quantile(0.99) * 1e6 if waits.count else None
@@ -378,6 +400,7 @@ class Shell:
             "t_final_us": ls.t_us,
             "period_us": ls.period_us,
             "exchanges": n,
+            "answers_taken_whole": self.answers_taken,
             "wall_time_s": end - self.wall_start,
             "lockstep_wall_s": loop_wall,
             "speed_target": self.args.speed,
@@ -399,7 +422,8 @@ class Shell:
             "own_us_per_exchange": (own * 1e6 / n) if n else None,
             # all the simulator's work per exchange, waiting excluded: compiled step, codecs,
             # shell, send, parse (bench/lockstep.py adds the flight software's)
-            "work_us_per_exchange": ((own + ls.time_plant_s + self.time_send_s + parse_s) * 1e6 / n) if n else None,
+            "work_us_per_exchange": ((own + ls.time_plant_s + self.time_send_s + parse_in_recv_s) * 1e6 / n)
+            if n else None,
             "truth_log": self.args.truth_log,
             "sensors": None if ls.sensors is None else {
                 "seed": ls.sensors.seed, "enabled": ls.sensors.enabled,
@@ -432,7 +456,7 @@ class Shell:
             f"  bad frames          {s['bad_frames']} (bad crc {st['rx_bad_crc']}, truncated {st['rx_truncated']}, "
             f"unknown {st['rx_unknown']}; {st['rx_bad_bytes']} bytes skipped)",
             f"  link                rx {st['rx_frames']} frames, tx {st['tx_sends']} sends / {st['tx_frames']} frames, "
-            f"{st['tx_dropped']} sends dropped",
+            f"{st['tx_dropped']} sends dropped; answers taken whole {s.get('answers_taken_whole', 0)}",
             "  wall time split     " + ", ".join(f"{k} {v:.3f} s" for k, v in split.items()),
         ]
         if n:

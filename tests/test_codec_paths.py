@@ -55,3 +55,8 @@ def test_compiled_and_codec_paths_fly_the_same(tmp_path):
     assert whole["python"] and int(whole["python"].group(1)) == 0, python["fsw"][-2000:]
     assert whole["compiled"] and int(whole["compiled"].group(1)) == int(whole["compiled"].group(2)) - 1 >= n - 1
     assert "sensor_codec 0.000 s" in compiled["sim"] and "sensor_codec 0.000 s" not in python["sim"]
+    # the simulator took every answer from its raw datagram on compiled, none on python
+    taken = {c: re.search(r"answers taken whole (\d+)", run["sim"]) for c, run in (("python", python),
+                                                                                ("compiled", compiled))}
+    assert taken["python"] and int(taken["python"].group(1)) == 0
+    assert taken["compiled"] and int(taken["compiled"].group(1)) == n

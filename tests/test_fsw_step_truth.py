@@ -40,12 +40,24 @@ def _nav_state(ap):
     return [a.copy() for a in ap.navigator.arrays()] + [ap.navigator.meas.copy()]
 
 
+def _signatures():
+    """Compiled versions of the exchange path's numba functions."""
+    from flightsw import autopilot
+    from flightsw.navigation import navigator
+    from protocol import hot_decode
+    return {f.__name__: len(f.signatures) for f in (autopilot.command_from_into, autopilot.command_step_into,
+                                                    hot_decode.decode_step_into, navigator.navigator_step_into)}
+
+
 @pytest.mark.parametrize("navigation", ["truth", "estimator"])
 def test_step_truth_answers_and_navigates_as_step(navigation):
     vp = load_vehicle(DEFAULT_VEHICLE)
     p = plant.pack(vp)
     ls = Lockstep(vp, period_us=4000, end_time_us=30_000_000, log=False, p=p, sensors=SensorSuite(p, 7))
     fast, slow = _autopilot(navigation), _autopilot(navigation)
+    from flightsw.process import _warm_up
+    _warm_up(fast)           # what vamex-fsw compiles before the first state: nothing after it
+    compiled = _signatures()
     fa_fast, fa_slow = FrameAssembler(), FrameAssembler()
     fa_fast.truth_geodesy = geodesy_constants(fast.origin)
     for ap in (fast, slow):
@@ -97,6 +109,7 @@ def test_step_truth_answers_and_navigates_as_step(navigation):
             steps += 1
         ls.step()
     assert steps >= 7400
+    assert _signatures() == compiled       # a function left out of _warm_up compiles mid-flight
     assert fast.quick_steps > 0.8 * steps and slow.quick_steps == 0     # the flight, not the ground
     assert fast.mode == slow.mode and fast.stats == slow.stats
     assert fast.t_us == slow.t_us and fast.meas.tolist() == slow.meas.tolist()
