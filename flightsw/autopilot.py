@@ -38,6 +38,7 @@ from numba import njit
 from protocol import codec
 from protocol import mavlink_vamex as mav
 from protocol.codec import LOCKSTEP_FLAG
+from protocol.hot_codec import parse_frames
 from protocol.geodesy import MARS_ORIGIN, GeodeticOrigin, geodetic_to_ned
 from protocol.missions import (DEFAULT_LIMITS, MAV_CMD_NAV_LAND, MAV_CMD_NAV_LOITER_UNLIM, MAV_CMD_NAV_TAKEOFF,
                                MAV_CMD_NAV_WAYPOINT, Home, LocalItem, Mission, ValidationLimits, to_local)
@@ -236,6 +237,7 @@ class Autopilot:
         self._peek = None                   # the generator's next output, evaluated after the answer
         self._ground_us = 0
         self._touch_us = 0
+        self._truth_src = None              # (datagram, offset) of the two below, parsed when read
         self.hil = None                     # last good HIL_STATE_QUATERNION (telemetry)
         self.rope = None                    # last good ROPE_STATE (telemetry)
         self._warned_slow = False
@@ -244,6 +246,42 @@ class Autopilot:
         self._sp = self._sp_us = None
         if getattr(self, "navigator", None) is not None:
             self.navigator.reset()
+
+    # the last good truth messages, for telemetry: after a compiled step (step_truth) they are
+    # parsed only when read (Telemetry reads them at its stream rates, not every exchange)
+    @property
+    def hil(self):
+        if self._truth_src is not None:
+            self._parse_truth()
+        return self._hil
+
+    @hil.setter
+    def hil(self, msg) -> None:
+        if self._truth_src is not None:
+            self._parse_truth()
+        self._hil = msg
+
+    @property
+    def rope(self):
+        if self._truth_src is not None:
+            self._parse_truth()
+        return self._rope
+
+    @rope.setter
+    def rope(self, msg) -> None:
+        if self._truth_src is not None:
+            self._parse_truth()
+        self._rope = msg
+
+    def truth_messages_from(self, datagram: bytes, offset: int) -> None:
+        """hil and rope are the HIL_STATE_QUATERNION and ROPE_STATE at datagram[offset:] (the
+        step step_truth just answered), as light messages, parsed when first read."""
+        self._truth_src = (datagram, offset)
+
+    def _parse_truth(self) -> None:
+        data, offset = self._truth_src
+        self._truth_src = None
+        self._hil, self._rope = parse_frames(data[offset:], None, light=True)[0]
 
     @property
     def armed(self) -> bool:
@@ -313,7 +351,7 @@ class Autopilot:
         """step() for the compiled step decoder of vamex-fsw (protocol/hot_decode.py, issue 12):
         truth holds the state's 19 numbers, decoded as _decode_into decodes them from the
         HIL_STATE_QUATERNION and the ROPE_STATE of the same time, which it found good. No message
-        objects: the shell sets self.hil and self.rope for telemetry after it has answered.
+        objects: the shell gives them for telemetry after it has answered (truth_messages_from).
 
         Returns the answer as (time_usec, controls, armed flag) (answer_values gives its wire
         values), or None (a late copy: no answer). With navigation = truth the navigator's step
@@ -367,8 +405,7 @@ class Autopilot:
             self._deferred = (frame, False)
             src = truth
         self._check_deferred = True
-        self._rope_ok = True
-        self.hil = self.rope = None                    # the shell's, once the answer has gone
+        self._rope_ok = True                           # hil and rope: truth_messages_from
         self._t_last = self.t_us = t
         self._next_ctrl = t + per                      # _control_step from here
         st.steps += 1

@@ -359,7 +359,7 @@ class FlightSoftware:
         finally:
             ap.finish_step()
         if ap.t_us == t_state:
-            ap.hil, ap.rope = parse_frames(chunk[state_pos:], None, light=True)[0]
+            ap.truth_messages_from(chunk, state_pos)
         self._after_answer(t_state, now, t0, t1, t2)
 
     def _exchange(self, hil, rope, frame, now: float) -> None:

@@ -103,6 +103,8 @@ def test_step_truth_answers_and_navigates_as_step(navigation):
             if navigation == "truth":             # the estimate waits for the answer ...
                 assert fast._deferred is not None
             fast.finish_step()                    # ... and is then the same
+            fast.truth_messages_from(data, state_pos)
+            assert fast.hil == slow.hil and fast.rope == slow.rope      # what telemetry reads
             for a, b in zip(_nav_state(fast), _nav_state(slow)):
                 np.testing.assert_array_equal(a, b)
             ls.handle(_wire(lay.message(values)))
