@@ -12,7 +12,7 @@ import socket
 import time
 
 from protocol.links import MAX_CHUNKS_PER_RECV, Link, LinkError
-from protocol.wakeup import wait_readable
+from protocol.wakeup import signal_count, wait_readable
 
 _MAX_DATAGRAM = 65535
 _STREAM_READ = 65536
@@ -224,13 +224,14 @@ class TcpServerLink(_TcpLink):
 
     def _receive(self, timeout_s: float) -> list[bytes]:
         deadline = time.monotonic() + timeout_s
+        signals = signal_count()
         while True:
             watch = [self._listener] if self._conn is None else [self._listener, self._conn]
             readable = wait_readable(watch, deadline - time.monotonic())
             if self._listener in readable:
                 self._poll_peer()
             chunks = self._read_conn() if self._conn is not None else []
-            if chunks or time.monotonic() >= deadline:
+            if chunks or time.monotonic() >= deadline or signal_count() != signals:
                 return chunks
 
     def _close(self) -> None:
@@ -276,6 +277,7 @@ class TcpClientLink(_TcpLink):
 
     def _receive(self, timeout_s: float) -> list[bytes]:
         deadline = time.monotonic() + timeout_s
+        signals = signal_count()
         while True:
             if self._conn is None:
                 self._try_connect(min(self.connect_timeout_s, max(0.0, deadline - time.monotonic())))
@@ -284,10 +286,10 @@ class TcpClientLink(_TcpLink):
                 pause = min(self._next_attempt, deadline) - time.monotonic()
                 if pause > 0.0:
                     wait_readable([], pause)
-                if time.monotonic() >= deadline:
+                if time.monotonic() >= deadline or signal_count() != signals:
                     return []
                 continue
             wait_readable([self._conn], deadline - time.monotonic())
             chunks = self._read_conn()
-            if chunks or time.monotonic() >= deadline:
+            if chunks or time.monotonic() >= deadline or signal_count() != signals:
                 return chunks

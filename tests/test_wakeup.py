@@ -66,14 +66,21 @@ def test_link_recv_returns_at_the_signal_not_at_its_timeout():
     out = run_child("""
         from protocol.links import open_link
         install_signal_wakeup()
-        for url in ("loopback:a", "udpin:127.0.0.1:0"):
+        from sitl.processes import free_port
+        server = f"tcpin:127.0.0.1:{free_port()}"
+        urls = ["loopback:a", "udpin:127.0.0.1:0", server, server.replace("tcpin", "tcp"),
+                f"tcp:127.0.0.1:{free_port()}"]           # the last: no server there
+        links = []
+        for url in urls:
             link = open_link(url)
+            links.append(link)
             fire(0.2)
             t0 = time.monotonic(); got = link.recv(5.0); dt = time.monotonic() - t0
             print(url, got, 0.15 < dt < 1.0)
+        for link in links:
             link.close()
     """)
-    assert out.splitlines() == ["loopback:a [] True", "udpin:127.0.0.1:0 [] True"]
+    assert [line.split(" ", 1)[1] for line in out.splitlines()] == ["[] True"] * 5, out
 
 
 def test_inbox_hands_over_from_another_thread_in_order():
