@@ -1,7 +1,8 @@
 """UDP and TCP links with pymavlink's connection-string meanings (IPv4).
 
 All sockets are non-blocking and every wait goes through select() with the caller's timeout,
-so no call can hang on a peer that vanished. TCP_NODELAY is set on TCP connections: lockstep
+so no call can hang on a peer that vanished; with a spin budget (Link.spin_s), a wait for an
+answer polls first (protocol/wakeup.py: SpinWait). TCP_NODELAY is set on TCP connections: lockstep
 sends one small burst per step and Nagle's algorithm would hold it back for an ACK.
 """
 
@@ -69,7 +70,7 @@ class UdpLink(Link):
         chunks: list[bytes] = []
         try:
             if timeout_s > 0.0:
-                wait_readable([self._sock], timeout_s)
+                self._spin.wait([self._sock], timeout_s)
             while len(chunks) < MAX_CHUNKS_PER_RECV:
                 data, addr = self._sock.recvfrom(_MAX_DATAGRAM)
                 if self._listen:
@@ -227,7 +228,7 @@ class TcpServerLink(_TcpLink):
         signals = signal_count()
         while True:
             watch = [self._listener] if self._conn is None else [self._listener, self._conn]
-            readable = wait_readable(watch, deadline - time.monotonic())
+            readable = self._spin.wait(watch, deadline - time.monotonic())
             if self._listener in readable:
                 self._poll_peer()
             chunks = self._read_conn() if self._conn is not None else []
@@ -289,7 +290,7 @@ class TcpClientLink(_TcpLink):
                 if time.monotonic() >= deadline or signal_count() != signals:
                     return []
                 continue
-            wait_readable([self._conn], deadline - time.monotonic())
+            self._spin.wait([self._conn], deadline - time.monotonic())
             chunks = self._read_conn()
             if chunks or time.monotonic() >= deadline or signal_count() != signals:
                 return chunks

@@ -35,11 +35,14 @@ from protocol import mavlink_vamex
 from protocol.frames import FrameParser, RxCounters, count_frames
 from protocol.hot_codec import ParseCounters, pack_message, parse_frames
 from protocol.signing import LinkSigning, Signer, accept_nothing
-from protocol.wakeup import Inbox, signal_count, wait_readable
+from protocol.wakeup import Inbox, SpinWait, signal_count, wait_readable
 
 DEFAULT_PEER_TIMEOUT_S = 2.0  # a MAVLink GCS declares a link lost after a few missed 1 Hz heartbeats
 DEFAULT_SOURCE_SYSTEM = 1
 DEFAULT_SOURCE_COMPONENT = 1
+# how long the simulator link's waits for an answer poll before they block (vamex-sim and
+# vamex-fsw --spin-us; docs/processes.md, "Waiting: block or spin")
+DEFAULT_SPIN_US = 200.0
 # chunks taken per recv() at most, so that a flooding peer cannot keep recv() from returning
 MAX_CHUNKS_PER_RECV = 1024
 
@@ -97,6 +100,7 @@ class Link(ABC):
         self._packed = 0          # frames in what pack() returned last
         self._last_rx: float | None = None
         self._closed = False
+        self._spin = SpinWait()   # the socket links' waits (protocol/wakeup.py); budget 0: block at once
 
     # --- transport hooks -------------------------------------------------------------------
     @abstractmethod
@@ -128,12 +132,29 @@ class Link(ABC):
             return True
         data = bytes(data)
         if self._transmit(data):
+            self._spin.arm()      # an answer may be due: the next wait may spin
             self.stats.tx_sends += 1
             self.stats.tx_frames += count_frames(data) if frames is None else frames
             self.stats.tx_bytes += len(data)
             return True
         self.stats.tx_dropped += 1
         return False
+
+    @property
+    def spin_s(self) -> float:
+        """How long a wait for an answer polls before it blocks (socket links; 0, the default:
+        block at once). The simulator link of both programs sets it (--spin-us)."""
+        return self._spin.budget_s
+
+    @spin_s.setter
+    def spin_s(self, seconds: float) -> None:
+        self._spin.budget_s = max(0.0, float(seconds))
+
+    @property
+    def spin_counts(self) -> dict:
+        """Waits that spun, those answered within the budget, and back-offs begun."""
+        sp = self._spin
+        return {"spins": sp.spins, "hits": sp.hits, "backoffs": sp.backoffs}
 
     @property
     def signed(self) -> bool:

@@ -16,6 +16,9 @@ program that handles signals) has the interpreter write a byte into a pipe for e
 (signal.set_wakeup_fd); ``wait_readable`` watches that pipe too, so a wait ends as soon as any
 signal arrives, on whatever thread, and the program's handler has run before the caller looks at
 its stop flag. ``signal_count()`` lets a caller with a loop of waits (Link.recv) notice it.
+
+``SpinWait`` is wait_readable with a short, bounded spin first, for the simulator link's waits for
+an answer (issue 12; docs/processes.md, "Waiting: block or spin").
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ import os
 import select
 import signal
 import threading
+import time
 
 _signal_fd: int | None = None   # read end of the pipe the interpreter writes a byte into per signal
 _signals_seen = 0               # signal wake-ups taken out of that pipe so far
@@ -81,6 +85,119 @@ def wait_readable(fds: list, timeout_s: float) -> list:
             _signals_seen += 1
         readable = [f for f in readable if f != sig]
     return readable
+
+
+def _fileno(f) -> int:
+    return f if isinstance(f, int) else f.fileno()
+
+
+class SpinWait:
+    """wait_readable(fds, timeout_s) that first polls fds without blocking for up to budget_s.
+
+    Why: a blocking wait costs a wake-up of the idle CPU, about 15 us of a lockstep exchange on
+    loopback; an answer that arrives while we poll costs none. Bounds, so that the spin never takes
+    a core another process needs (docs/processes.md, "Waiting: block or spin"):
+    - only the first wait after arm() spins: the link arms it when it sends, since an answer is due
+      then (a wait for the clock, such as vamex-sim's pacing, or an idle link, never spins);
+    - every poll is followed by sched_yield(), so a peer sharing this core runs at once;
+    - after MISSES spinning waits in a row that saw nothing within the budget (a slow, loaded or
+      absent peer), no wait spins for a pause, then one tries again; each try that misses doubles
+      the pause, up to PAUSE_MAX_S; an answer within the budget ends the back-off.
+    A signal ends the spin at once, as it ends wait_readable. budget_s = 0: exactly wait_readable.
+    """
+
+    MISSES = 8
+    PAUSE_FIRST_S = 0.01
+    PAUSE_MAX_S = 0.25
+
+    def __init__(self, budget_s: float = 0.0) -> None:
+        self.budget_s = budget_s
+        self.spins = 0              # waits that spun
+        self.hits = 0               # ... and saw their fds readable within the budget
+        self.backoffs = 0           # pauses begun
+        self._armed = False
+        self._misses = 0            # spinning waits in a row that saw nothing
+        self._pause_s = self.PAUSE_FIRST_S
+        self._resume_at = 0.0       # perf_counter time before which no wait spins
+        self._key: tuple | None = None
+        self._poll = None
+
+    def arm(self) -> None:
+        """The next wait may spin (an answer to what was just sent is due)."""
+        self._armed = True
+
+    def wait(self, fds: list, timeout_s: float) -> list:
+        """The readable ones among fds, within timeout_s (as wait_readable)."""
+        if self._armed and timeout_s > 0.0:          # a poll (timeout 0) leaves the arm for the wait
+            self._armed = False
+            if self.budget_s > 0.0:
+                start = time.perf_counter()
+                if start >= self._resume_at:
+                    readable = self._spin(fds, start, min(self.budget_s, timeout_s))
+                    if readable is not None:
+                        return readable
+                    timeout_s -= time.perf_counter() - start
+        return wait_readable(fds, timeout_s)
+
+    def _spin(self, fds: list, start: float, budget_s: float) -> list | None:
+        """Poll fds and the signal pipe until one is readable (the readable fds, without the
+        pipe) or budget_s has passed (None)."""
+        poll = self._poller(fds)
+        if poll is None:
+            return None
+        self.spins += 1
+        end = start + budget_s
+        yield_ = os.sched_yield
+        clock = time.perf_counter
+        while True:
+            ready = poll(0)
+            if ready:
+                readable = self._readable(fds, ready)
+                if readable:              # not a signal alone
+                    self._hit()
+                return readable
+            yield_()                      # a peer on this core runs now, not at our slice's end
+            if clock() >= end:
+                self._miss(end)
+                return None
+
+    def _poller(self, fds: list):
+        """A poll() over fds and the signal pipe, kept while they stay the same; None if an fd
+        is closed (the caller's read then sees the error)."""
+        try:
+            key = (tuple(_fileno(f) for f in fds), _signal_fd)
+        except (OSError, ValueError):
+            return None
+        if key != self._key:
+            p = select.poll()
+            try:
+                for fd in key[0] + (() if _signal_fd is None else (_signal_fd,)):
+                    p.register(fd, select.POLLIN)
+            except (OSError, ValueError):
+                return None
+            self._key, self._poll = key, p.poll
+        return self._poll
+
+    def _readable(self, fds: list, ready: list) -> list:
+        global _signals_seen
+        fired = {fd for fd, _ in ready}
+        sig = _signal_fd
+        if sig is not None and sig in fired and _drain(sig):
+            _signals_seen += 1
+        return [f for f in fds if _fileno(f) in fired]
+
+    def _hit(self) -> None:
+        self.hits += 1
+        self._misses = 0
+        self._pause_s = self.PAUSE_FIRST_S
+
+    def _miss(self, now: float) -> None:
+        self._misses += 1
+        if self._misses >= self.MISSES:     # the peer answers slower than the budget: pause
+            self.backoffs += 1
+            self._resume_at = now + self._pause_s
+            self._pause_s = min(2.0 * self._pause_s, self.PAUSE_MAX_S)
+            self._misses = self.MISSES - 1  # so that the first try after the pause decides
 
 
 class Inbox:
