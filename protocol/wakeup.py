@@ -101,8 +101,10 @@ class SpinWait:
       then (a wait for the clock, such as vamex-sim's pacing, or an idle link, never spins);
     - every poll is followed by sched_yield(), so a peer sharing this core runs at once;
     - after MISSES spinning waits in a row that saw nothing within the budget (a slow, loaded or
-      absent peer), no wait spins for a pause, then one tries again; each try that misses doubles
-      the pause, up to PAUSE_MAX_S; an answer within the budget ends the back-off.
+      absent peer), or after one that lost the core for more than half the budget (more runnable
+      processes than cores), no wait spins for a pause, then one tries again; each try that
+      misses doubles the pause, up to PAUSE_MAX_S; an answer that came during the spin, the core
+      kept, ends the back-off (one already there when the wait began tells nothing).
     A signal ends the spin at once, as it ends wait_readable. budget_s = 0: exactly wait_readable.
     """
 
@@ -147,18 +149,24 @@ class SpinWait:
             return None
         self.spins += 1
         end = start + budget_s
+        cpu0 = time.thread_time()
         yield_ = os.sched_yield
         clock = time.perf_counter
+        polls = 0
         while True:
             ready = poll(0)
             if ready:
                 readable = self._readable(fds, ready)
-                if readable:              # not a signal alone
-                    self._hit()
+                if readable:                  # not a signal alone
+                    self.hits += 1
+                    if polls:                 # the spin waited for it (one there at once tells nothing)
+                        self._judge(clock() - start, time.thread_time() - cpu0, answered=True)
                 return readable
-            yield_()                      # a peer on this core runs now, not at our slice's end
-            if clock() >= end:
-                self._miss(end)
+            polls += 1
+            yield_()                          # a peer on this core runs now, not at our slice's end
+            now = clock()
+            if now >= end:
+                self._judge(now - start, time.thread_time() - cpu0, answered=False)
                 return None
 
     def _poller(self, fds: list):
@@ -186,18 +194,24 @@ class SpinWait:
             _signals_seen += 1
         return [f for f in fds if _fileno(f) in fired]
 
-    def _hit(self) -> None:
-        self.hits += 1
-        self._misses = 0
-        self._pause_s = self.PAUSE_FIRST_S
-
-    def _miss(self, now: float) -> None:
-        self._misses += 1
-        if self._misses >= self.MISSES:     # the peer answers slower than the budget: pause
+    def _judge(self, wall_s: float, cpu_s: float, answered: bool) -> None:
+        """Back off after MISSES misses in a row, or at once when another process had our core
+        for more than half the budget: sched_yield gave it to one that kept it for its time slice
+        (more runnable processes than cores), so spinning takes a core someone needs and makes us
+        late for the answer. (A vCPU waking from idle loses tens of us: not that.)"""
+        if wall_s - cpu_s > 0.5 * self.budget_s:
+            self._misses = self.MISSES
+        elif answered:
+            self._misses = 0
+            self._pause_s = self.PAUSE_FIRST_S
+            return
+        else:
+            self._misses += 1
+        if self._misses >= self.MISSES:
             self.backoffs += 1
-            self._resume_at = now + self._pause_s
+            self._resume_at = time.perf_counter() + self._pause_s
             self._pause_s = min(2.0 * self._pause_s, self.PAUSE_MAX_S)
-            self._misses = self.MISSES - 1  # so that the first try after the pause decides
+            self._misses = self.MISSES - 1    # so that the first try after the pause decides
 
 
 class Inbox:

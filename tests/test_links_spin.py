@@ -5,6 +5,7 @@ without a blocking select; one that comes after the budget still arrives within 
 signal ends the spin at once; a wait with timeout 0, a wait after no send, and budget 0 never
 spin; repeated waits past the budget stop the spinning for a pause that doubles, and an answer
 within the budget ends it."""
+import os
 import subprocess
 import sys
 import textwrap
@@ -34,6 +35,13 @@ def udp():
     b.close()
 
 
+@pytest.fixture
+def core_kept(monkeypatch):
+    """The spins never lose their core (on a loaded machine one can: that backs off at once, and
+    the exact counts below would not hold)."""
+    monkeypatch.setattr(time, "thread_time", time.perf_counter)
+
+
 def send_later(link, data: bytes, after_s: float) -> threading.Thread:
     t = threading.Thread(target=lambda: (time.sleep(after_s), link.send(data)))
     t.start()
@@ -55,7 +63,7 @@ def no_select(monkeypatch):
     return calls
 
 
-def test_an_answer_during_the_spin_is_returned_without_blocking(udp, no_select):
+def test_an_answer_during_the_spin_is_returned_without_blocking(udp, no_select, core_kept):
     a, b = udp
     b.spin_s = 1.0                             # far longer than the answer takes
     t = send_later(a, b"answer", 0.02)
@@ -67,7 +75,7 @@ def test_an_answer_during_the_spin_is_returned_without_blocking(udp, no_select):
     assert no_select == [] and b.spin_counts == {"spins": 1, "hits": 1, "backoffs": 0}
 
 
-def test_an_answer_after_the_budget_still_arrives_within_the_timeout(udp):
+def test_an_answer_after_the_budget_still_arrives_within_the_timeout(udp, core_kept):
     a, b = udp
     b.spin_s = 0.005
     t = send_later(a, b"late", 0.2)
@@ -117,7 +125,7 @@ def test_no_spin_with_timeout_zero_without_a_send_or_with_budget_zero(udp, monke
     assert b.recv_chunks(0.01) == [] and calls == [0.01] and b.spin_counts["spins"] == 1
 
 
-def test_repeated_waits_past_the_budget_back_off_and_an_answer_ends_the_back_off(udp):
+def test_repeated_waits_past_the_budget_back_off_and_an_answer_ends_the_back_off(udp, core_kept):
     a, b = udp
     b.spin_s = 0.001
     sp = b._spin
@@ -141,9 +149,17 @@ def test_repeated_waits_past_the_budget_back_off_and_an_answer_ends_the_back_off
     time.sleep(2 * pause)
     b.send(b"x")
     a.recv_chunks(0.5)
-    a.send(b"answer")                                  # there before the wait: a hit
-    assert b.recv_chunks(0.5) == [b"answer"]
-    assert b.spin_counts == {"spins": SpinWait.MISSES + 2, "hits": 1, "backoffs": 2}
+    b.spin_s = 0.5
+    t = send_later(a, b"answer", 0.01)                # an answer that comes during the spin ...
+    assert b.recv_chunks(1.0) == [b"answer"]
+    t.join()
+    b.spin_s = 0.001
+    assert b.spin_counts == {"spins": SpinWait.MISSES + 2, "hits": 1, "backoffs": 2}   # ... ends the back-off
+    b.send(b"x")
+    a.recv_chunks(0.5)
+    a.send(b"there")                                   # one there before the wait tells nothing
+    assert b.recv_chunks(0.5) == [b"there"]
+    assert b.spin_counts["hits"] == 2 and sp._misses == 0
     for _ in range(SpinWait.MISSES - 1):               # the back-off starts over: MISSES misses again
         wait_unanswered()
     assert b.spin_counts["backoffs"] == 2
@@ -154,8 +170,8 @@ def test_repeated_waits_past_the_budget_back_off_and_an_answer_ends_the_back_off
 def test_the_pause_is_bounded():
     sp = SpinWait(0.001)
     for _ in range(40):
-        sp._miss(time.perf_counter())
-    assert sp._pause_s == SpinWait.PAUSE_MAX_S
+        sp._judge(0.001, 0.001, answered=False)
+    assert sp.backoffs == 40 - SpinWait.MISSES + 1 and sp._pause_s == SpinWait.PAUSE_MAX_S
 
 
 def test_a_signal_ends_the_spin_at_once():
@@ -186,3 +202,83 @@ def test_a_closed_socket_never_spins_or_hangs():
     t0 = time.monotonic()
     assert a.recv_chunks(0.05) == [] and time.monotonic() - t0 < 0.5
     assert a.spin_counts["spins"] == 0
+
+
+def test_a_spin_that_lost_its_core_backs_off_at_once():
+    """More than half the budget spent off the CPU (sched_yield gave the core to a process that
+    kept it for its time slice): more runnable processes than cores, so the spin backs off at
+    once, answered or not. A short stall (a vCPU waking from idle) is not that."""
+    sp = SpinWait(0.001)
+    for _ in range(3 * SpinWait.MISSES):
+        sp._judge(200e-6, 100e-6, answered=True)
+    assert sp.backoffs == 0
+    sp._judge(0.003, 0.0002, answered=True)
+    assert sp.backoffs == 1
+    sp._resume_at = 0.0
+    sp._judge(0.002, 0.0002, answered=False)           # the try after the pause
+    assert sp.backoffs == 2 and sp._pause_s == 4 * SpinWait.PAUSE_FIRST_S
+
+
+PINNED_ECHO = """
+import os, sys
+os.sched_setaffinity(0, {int(sys.argv[2])})
+from protocol.links import open_link
+link = open_link(f"udpin:127.0.0.1:{sys.argv[1]}")
+link.spin_s = float(sys.argv[4])
+print("ready", flush=True)
+for _ in range(int(sys.argv[3])):
+    got = []
+    while not got:
+        got = link.recv_chunks(1.0)
+    link.send(got[-1])
+print(link.spin_counts["backoffs"], flush=True)
+"""
+
+BUSY = "import os, sys\nos.sched_setaffinity(0, {int(sys.argv[1])})\nwhile True: pass"
+
+
+def _pinned_lockstep(spin_s: float, busy: bool, n: int = 400) -> tuple[float, int, int]:
+    """n exchanges between two spinning ends pinned to one core (with a busy loop there, if
+    busy): (mean exchange in s, back-offs of this end, of the echo)."""
+    from sitl.processes import free_udp_port
+
+    core = min(os.sched_getaffinity(0))
+    port = free_udp_port()
+    hog = subprocess.Popen([sys.executable, "-c", BUSY, str(core)]) if busy else None
+    echo = subprocess.Popen([sys.executable, "-c", PINNED_ECHO, str(port), str(core), str(n), str(spin_s)],
+                            cwd=ROOT, stdout=subprocess.PIPE, text=True)
+    mask = os.sched_getaffinity(0)
+    try:
+        assert echo.stdout.readline().strip() == "ready"
+        os.sched_setaffinity(0, {core})
+        link = open_link(f"udpout:127.0.0.1:{port}")
+        link.spin_s = spin_s
+        t0 = time.monotonic()
+        for _ in range(n):
+            link.send(b"x" * 300)
+            got = []
+            while not got:
+                got = link.recv_chunks(1.0)
+        took = time.monotonic() - t0
+        link.close()
+        return took / n, link.spin_counts["backoffs"], int(echo.stdout.readline())
+    finally:
+        os.sched_setaffinity(0, mask)
+        echo.wait(10)
+        if hog is not None:
+            hog.kill()
+            hog.wait()
+
+
+def test_two_spinners_on_one_core_take_turns():
+    """Each poll yields the core: the peer on it runs at once, not at the end of our spin (which
+    would make every exchange last the 2 ms budget)."""
+    mean, _, _ = _pinned_lockstep(0.002, busy=False)
+    assert mean < 0.001, mean
+
+
+def test_a_busy_process_on_the_core_stops_the_spinning():
+    """A busy loop on the same core takes it for a time slice at each sched_yield: both ends back
+    off (without that, an exchange took 1.6 ms here, against 0.13 ms blocking)."""
+    mean, mine, echo = _pinned_lockstep(0.0005, busy=True)
+    assert mine >= 1 and echo >= 1, (mine, echo)
