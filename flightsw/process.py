@@ -37,7 +37,7 @@ from protocol import mavlink_vamex as mav
 from protocol.fast_exit import run_and_exit
 from protocol.hot_codec import parse_frames
 from protocol.link_zenoh import open_session, session_options
-from protocol.links import LinkError, open_link
+from protocol.links import DEFAULT_SPIN_US, LinkError, open_link
 from protocol.missions import MissionFileError, load_mission
 from protocol.sensor_frame import new_frame
 from protocol.sensor_messages import CLOSED, INCOMPLETE, MESSAGE_BITS, FrameAssembler
@@ -91,7 +91,7 @@ def _zenoh_session_key(url: str):
 class FlightSoftware:
     def __init__(self, ap: Autopilot, sim_url: str, gcs_urls: list[str], system_id: int,
                  verbose: bool = True, keep_timings: bool = False, gcs_key: bytes | None = None,
-                 compiled_step: bool = True):
+                 compiled_step: bool = True, spin_s: float = 0.0):
         self.ap = ap
         self.system_id = system_id
         self.verbose = verbose
@@ -133,6 +133,7 @@ class FlightSoftware:
         try:
             self.sim = self._open(sim_url)
             self.sim.light = True      # the lockstep messages as hot_codec.LightMessage (issue 12)
+            self.sim.spin_s = spin_s   # poll for the next state before blocking (--spin-us)
             # each ordinary step datagram in one compiled call (protocol/hot_decode.py)
             self.compiled_step = bool(compiled_step) and self.sim.light_parsing
             for url in gcs_urls:
@@ -488,6 +489,10 @@ class FlightSoftware:
         # the link's parse runs inside _on_sim_chunks with the compiled step, before _on_sim without
         parse_ns = self.sim.parse_ns if self.sim is not None and not self.compiled_step else 0
         s += f"; steps decoded whole (compiled) {self.fast_steps} of {st.exchanges}"
+        if self.sim is not None:
+            sp = self.sim.spin_counts
+            s += (f"; spin before block {self.sim.spin_s * 1e6:g} us: {sp['spins']} waits spun, {sp['hits']} "
+                  f"answered within it, {sp['backoffs']} back-offs")
         # the whole of it, waiting excluded (bench/lockstep.py reads this)
         return s + (f"; work per exchange (parse, sensor frames, step, send) "
                     f"{(parse_ns + self.on_sim_ns) / n / 1000.0:.1f} us")
@@ -553,6 +558,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--codec", choices=("compiled", "python"), default="compiled",
                    help="how each simulator step is decoded: an ordinary step datagram in one compiled call "
                         "(protocol/hot_decode.py), or message by message; the same frames (default compiled)")
+    p.add_argument("--spin-us", type=float, default=DEFAULT_SPIN_US, metavar="US",
+                   help="on a UDP or TCP --sim link, poll up to US microseconds for the simulator's next state "
+                        "before blocking; backs off while states take longer; 0 = block at once "
+                        f"(default {DEFAULT_SPIN_US:g})")
     p.add_argument("--quiet", action="store_true", help="do not print status texts on stderr")
     p.add_argument("--gcs-key", type=Path, default=None, metavar="FILE",
                    help="MAVLink 2 signing key file (vamex-gcs keygen FILE): sign to the ground stations, "
@@ -573,6 +582,9 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     if not (math.isfinite(args.rate) and 100.0 <= args.rate <= 1000.0):
         print(f"vamex-fsw: --rate must be 100..1000 Hz, got {args.rate}", file=sys.stderr)
+        return 2
+    if not (math.isfinite(args.spin_us) and args.spin_us >= 0.0):
+        print(f"vamex-fsw: --spin-us must be a finite number >= 0, got {args.spin_us}", file=sys.stderr)
         return 2
     if args.autostart and args.mission is None:
         print("vamex-fsw: --autostart needs --mission FILE", file=sys.stderr)
@@ -599,7 +611,7 @@ def main(argv: list[str] | None = None) -> int:
     gcs_urls = [u for u in gcs_urls if u.lower() != "none"]
     try:
         fsw = FlightSoftware(ap, sim_url, gcs_urls, n, verbose=not args.quiet, keep_timings=args.stats,
-                             gcs_key=gcs_key, compiled_step=args.codec == "compiled")
+                             gcs_key=gcs_key, compiled_step=args.codec == "compiled", spin_s=args.spin_us * 1e-6)
     except LinkError as e:
         print(f"vamex-fsw: {e}", file=sys.stderr)
         return 1

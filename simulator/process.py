@@ -23,7 +23,7 @@ import numpy as np
 
 from protocol import mavlink_vamex as mv
 from protocol.fast_exit import run_and_exit
-from protocol.links import LinkError, open_link
+from protocol.links import DEFAULT_SPIN_US, LinkError, open_link
 from protocol.timing_stats import TimingStats
 from protocol.wakeup import install_signal_wakeup
 
@@ -136,6 +136,10 @@ def build_parser() -> argparse.ArgumentParser:
                          "or the codec's message objects, the same bytes (default compiled)")
     ap.add_argument("--progress", type=float, default=5.0, metavar="SECONDS",
                     help="progress line on stderr every SECONDS of wall time; 0 = off (default 5)")
+    ap.add_argument("--spin-us", type=float, default=DEFAULT_SPIN_US, metavar="US",
+                    help="on a UDP or TCP --connect link, poll up to US microseconds for the flight software's "
+                         "answer before blocking; backs off while answers take longer; 0 = block at once "
+                         f"(default {DEFAULT_SPIN_US:g})")
     return ap
 
 
@@ -146,7 +150,7 @@ def _check_args(ap: argparse.ArgumentParser, args) -> int:
         period_us = period_from_rate(args.rate)
     except ValueError as exc:
         ap.error(f"--rate: {exc}")
-    for name in ("speed", "wait", "progress"):
+    for name in ("speed", "wait", "progress", "spin_us"):
         v = getattr(args, name)
         if not (math.isfinite(v) and v >= 0):
             ap.error(f"--{name.replace('_', '-')} must be a finite number >= 0, got {v}")
@@ -386,6 +390,7 @@ class Shell:
             "first_refusal": ls.first_refusal,
             "link_stats": st.as_dict(),
             "bad_frames": st.rx_bad_crc + st.rx_truncated + st.rx_unknown,
+            "spin": {"budget_us": self.link.spin_s * 1e6, **self.link.spin_counts},
             "time_split_s": {
                 "plant": ls.time_plant_s,
                 "codec": ls.time_codec_s,
@@ -416,6 +421,7 @@ class Shell:
         rtf = s["realtime_factor"]
         target = "as fast as possible" if s["speed_target"] == 0 else f"target {s['speed_target']:g}x"
         split = s["time_split_s"]
+        sp = s["spin"]
         lines = [
             f"vamex-sim summary (vehicle {s['vehicle_id']}, {s['link']})",
             f"  stop reason         {s['stop_reason']} (exit {s['exit_code']})",
@@ -434,6 +440,8 @@ class Shell:
             f"  link                rx {st['rx_frames']} frames, tx {st['tx_sends']} sends / {st['tx_frames']} frames, "
             f"{st['tx_dropped']} sends dropped",
             "  wall time split     " + ", ".join(f"{k} {v:.3f} s" for k, v in split.items()),
+            f"  spin before block   {sp['budget_us']:g} us: {sp['spins']} waits spun, {sp['hits']} answered within it, "
+            f"{sp['backoffs']} back-offs",
         ]
         if n:
             lines.append(f"  per exchange        plant {per(split['plant']).strip()}, codec "
@@ -510,6 +518,7 @@ def main(argv=None) -> int:
     try:
         link = open_link(url, source_system=n, source_component=SIM_COMPONENT, peer_timeout_s=args.peer_timeout)
         link.light = True      # the lockstep messages as hot_codec.LightMessage (issue 12)
+        link.spin_s = args.spin_us * 1e-6
     except LinkError as exc:
         if sink is not None:
             sink.discard()

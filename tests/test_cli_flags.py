@@ -69,6 +69,8 @@ _covers("test_codec_paths.py::test_compiled_and_codec_paths_fly_the_same", "vame
 _covers("test_gcs_foxglove.py::test_monitor_serves_the_flight_live_over_the_foxglove_websocket_protocol",
         "vamex-gcs", "--foxglove --foxglove-host --vehicle-file", "monitor")
 _covers("test_codec_paths.py::test_compiled_and_codec_paths_fly_the_same", "vamex-sim", "--codec")
+_covers("test_codec_paths.py::test_spin_off_and_the_default_spin_fly_the_same", "vamex-sim", "--spin-us")
+_covers("test_codec_paths.py::test_spin_off_and_the_default_spin_fly_the_same", "vamex-fsw", "--spin-us")
 _covers("test_e2e_estimator.py::test_the_hop_flown_on_the_estimate_over_udp", "vamex-fsw", "--navigation")
 _covers("test_e2e_estimator.py::test_nav_and_balloon_files_are_read", "vamex-fsw", "--nav-config --balloon-estimator")
 _covers("test_fsw_signing.py::test_without_the_key_telemetry_and_reads_flow_but_commands_and_writes_are_refused",
