@@ -17,11 +17,14 @@ both = every run twice. --doc FILE: also write the figures as a page (docs/locks
 its verdicts computed from its numbers. Always printed first: the simulator's own Python work per exchange with
 and without sensors, in one process without a link (Lockstep.step + state_messages + handle of
 one answer), and the parts of it (compiled step, state codec, sensor codec). --quick: only the
-UDP run at 250 Hz (and no raw round trips).
+UDP run at 250 Hz (and no raw round trips). --codec-ab PAIRS, --spin-ab PAIRS: A/B runs of UDP at
+250 Hz, alternated pair by pair, with medians (--codec of both programs; --spin-us 0 against
+--spin-us US of both programs, with each process's CPU time in the lockstep).
 """
 import argparse
 import json
 import math
+import os
 import re
 import subprocess
 import sys
@@ -32,10 +35,25 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from protocol.links import DEFAULT_SPIN_US  # noqa: E402
 from sitl.processes import Bus, ProcessGroup, console, free_port  # noqa: E402
 
 FLIGHT_S = 180.0
 PAYLOAD = 150          # bytes: HIL_STATE_QUATERNION + ROPE_STATE frames
+
+
+def cpu_s(pid: int) -> float:
+    """User + system CPU time of a process so far (an exited one not yet reaped: its total)."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return float("nan")
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _exited(pid: int) -> bool:
+    """Whether the child exited, leaving it unreaped (its /proc entry keeps its CPU time)."""
+    return os.waitid(os.P_PID, pid, os.WEXITED | os.WNOHANG | os.WNOWAIT) is not None
 
 
 def peak_rss_mb(pid: int) -> float:
@@ -86,37 +104,47 @@ def in_process_cost(sensors: bool, n: int = 5000, compiled: bool = True) -> dict
 
 
 def lockstep_run(rate: float, out: Path, transport: str = "zenoh", sensors: str = "on",
-                 codec: str = "compiled") -> dict:
+                 codec: str = "compiled", spin_us: float | None = None) -> dict:
     """transport: "zenoh" (default transport), "zenoh-ll" (zenoh's low-latency transport) or "udp";
-    codec: --codec of both programs (compiled step datagrams, or the codec's messages)."""
+    codec: --codec of both programs (compiled step datagrams, or the codec's messages); spin_us:
+    --spin-us of both programs (None: their default). Adds each process's CPU time from the
+    start of the lockstep to the simulator's exit (cpu_s)."""
     bus = Bus.new(1, lowlatency=transport == "zenoh-ll")
     if transport.startswith("zenoh"):
         sim_url, fsw_url = bus.sim, bus.fsw_sim
     else:
         port = free_port()
         sim_url, fsw_url = f"udpin:127.0.0.1:{port}", f"udpout:127.0.0.1:{port}"
-    tag = f"{transport}_{int(rate)}_{sensors}_{codec}"
+    spin = [] if spin_us is None else ["--spin-us", f"{spin_us:g}"]
+    tag = f"{transport}_{int(rate)}_{sensors}_{codec}{'_spin' + spin[1] if spin else ''}"
     summary = out / f"sim_{tag}.json"
     with ProcessGroup(out / f"logs_{tag}") as procs:
         sim = procs.start("sim", console("vamex-sim") + [
             "--connect", sim_url, "--rate", str(rate), "--speed", "0", "--end-time", str(FLIGHT_S),
-            "--summary-json", str(summary), "--progress", "0", "--sensors", sensors, "--codec", codec])
+            "--summary-json", str(summary), "--progress", "0", "--sensors", sensors, "--codec", codec] + spin)
         fsw = procs.start("fsw", console("vamex-fsw") + ["--navigation", "truth",
             "--sim", fsw_url, "--gcs", "none", "--rate", str(rate),
             "--mission", str(ROOT / "missions" / "digital8.plan"), "--autostart", "--quiet", "--stats",
-            "--codec", codec])
+            "--codec", codec] + spin)
         rss = {"sim": 0.0, "fsw": 0.0}
+        cpu0 = None
         deadline = time.monotonic() + 900
-        while sim.poll() is None and time.monotonic() < deadline:
+        while not _exited(sim.pid) and time.monotonic() < deadline:
+            if cpu0 is None and "lockstep running" in procs.log("sim"):
+                cpu0 = {"sim": cpu_s(sim.pid), "fsw": cpu_s(fsw.pid)}
             rss["sim"] = max(rss["sim"], peak_rss_mb(sim.pid))
             rss["fsw"] = max(rss["fsw"], peak_rss_mb(fsw.pid))
-            time.sleep(0.5)
+            time.sleep(0.05)
+        cpu1 = {"sim": cpu_s(sim.pid), "fsw": cpu_s(fsw.pid)}
         procs.stop_all()
         fsw_log = procs.log("fsw")
     s = json.loads(summary.read_text())
     s["peak_rss_mb"] = rss
+    s["cpu_s"] = {k: cpu1[k] - cpu0[k] if cpu0 else math.nan for k in cpu1}
     m = re.search(r"work per exchange \([^)]*\) ([0-9.]+) us", fsw_log)
     s["fsw_work_us_per_exchange"] = float(m.group(1)) if m else math.nan
+    m = re.search(r"spin before block [0-9.]+ us: (\d+) waits spun, (\d+) answered within it, (\d+) back-offs", fsw_log)
+    s["fsw_spin"] = dict(zip(("spins", "hits", "backoffs"), map(int, m.groups()))) if m else None
     return s
 
 
@@ -219,28 +247,51 @@ def figures_page(runs: dict, raw: dict, targets: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def codec_ab(pairs: int) -> None:
-    """UDP, 250 Hz: vamex-sim and vamex-fsw --codec python against compiled, alternated pair by
-    pair (medians)."""
-    walls = {"python": [], "compiled": []}
-    work = {"python": [], "compiled": []}
-    fwork = {"python": [], "compiled": []}
+def _median(v: list) -> float:
+    return sorted(v)[len(v) // 2]
+
+
+def ab(pairs: int, what: str, configs: dict) -> dict:
+    """UDP, 250 Hz: lockstep_run with each of configs' keyword sets, alternated pair by pair;
+    prints each run and the medians, returns {label: {figure: median}}."""
+    figures = {c: {"wall": [], "sim_work": [], "fsw_work": [], "sim_cpu": [], "fsw_cpu": []} for c in configs}
     with tempfile.TemporaryDirectory() as tmp:
         for i in range(pairs):
-            for c in ("python", "compiled"):
-                s = lockstep_run(250.0, Path(tmp) / f"{i}", "udp", "on", c)
-                walls[c].append(s["lockstep_wall_s"])
-                work[c].append(s["work_us_per_exchange"])
-                fwork[c].append(s["fsw_work_us_per_exchange"])
-                print(f"  pair {i + 1}, --codec {c:8s}: {s['lockstep_wall_s']:.1f} s wall, simulator work "
-                      f"{s['work_us_per_exchange']:.0f} us/exchange, flight software {s['fsw_work_us_per_exchange']:.0f} us")
-    med = {c: sorted(v)[len(v) // 2] for c, v in walls.items()}
-    wmed = {c: sorted(v)[len(v) // 2] for c, v in work.items()}
-    fmed = {c: sorted(v)[len(v) // 2] for c, v in fwork.items()}
-    print(f"codec A/B (UDP 250 Hz, {pairs} pairs, medians): python {med['python']:.1f} s, compiled "
-          f"{med['compiled']:.1f} s, ratio {med['python'] / med['compiled']:.2f}; work per exchange: simulator "
-          f"{wmed['python']:.0f} -> {wmed['compiled']:.0f} us, flight software {fmed['python']:.0f} -> "
-          f"{fmed['compiled']:.0f} us")
+            for c, kw in configs.items():
+                s = lockstep_run(250.0, Path(tmp) / f"{i}", "udp", "on", **kw)
+                n = s["exchanges"]
+                f = figures[c]
+                f["wall"].append(s["lockstep_wall_s"])
+                f["sim_work"].append(s["work_us_per_exchange"])
+                f["fsw_work"].append(s["fsw_work_us_per_exchange"])
+                f["sim_cpu"].append(s["cpu_s"]["sim"] * 1e6 / n)
+                f["fsw_cpu"].append(s["cpu_s"]["fsw"] * 1e6 / n)
+                spins = "; ".join(f"{who} spun {sp['spins']} waits, {sp['hits']} answered, {sp['backoffs']} back-offs"
+                                  for who, sp in (("simulator", s["spin"]), ("flight software", s["fsw_spin"])) if sp)
+                print(f"  pair {i + 1}, {what} {c:8s}: {s['lockstep_wall_s']:.1f} s wall ({s['lockstep_wall_s'] / n * 1e6:.0f} "
+                      f"us/exchange), work per exchange: simulator {s['work_us_per_exchange']:.0f} us, flight software "
+                      f"{s['fsw_work_us_per_exchange']:.0f} us; CPU per exchange: simulator {f['sim_cpu'][-1]:.0f} us, "
+                      f"flight software {f['fsw_cpu'][-1]:.0f} us; {spins}; resends {s['resends']}", flush=True)
+    med = {c: {k: _median(v) for k, v in f.items()} for c, f in figures.items()}
+    print(f"{what} A/B (UDP 250 Hz, the {FLIGHT_S:g} s flight, {pairs} pairs, medians):")
+    for c, m in med.items():
+        print(f"  {what} {c:8s}: wall {m['wall']:.2f} s; work per exchange simulator {m['sim_work']:.0f} us, flight "
+              f"software {m['fsw_work']:.0f} us; CPU per exchange simulator {m['sim_cpu']:.0f} us, flight software "
+              f"{m['fsw_cpu']:.0f} us")
+    return med
+
+
+def codec_ab(pairs: int) -> None:
+    """--codec python against compiled (both programs)."""
+    med = ab(pairs, "--codec", {"python": {"codec": "python"}, "compiled": {"codec": "compiled"}})
+    print(f"codec wall ratio python / compiled {med['python']['wall'] / med['compiled']['wall']:.2f}")
+
+
+def spin_ab(pairs: int, spin_us: float) -> None:
+    """--spin-us 0 (block at once) against --spin-us spin_us (both programs)."""
+    on = f"{spin_us:g}"
+    med = ab(pairs, "--spin-us", {"0": {"spin_us": 0.0}, on: {"spin_us": spin_us}})
+    print(f"spin wall ratio {on} / 0: {med[on]['wall'] / med['0']['wall']:.3f}")
 
 
 def main():
@@ -250,6 +301,10 @@ def main():
     ap.add_argument("--doc", type=Path, default=None, help="write the figures as a markdown page")
     ap.add_argument("--codec-ab", type=int, default=0, metavar="PAIRS",
                     help="only UDP at 250 Hz: PAIRS runs of --codec python and compiled (both programs), alternated")
+    ap.add_argument("--spin-ab", type=int, default=0, metavar="PAIRS",
+                    help="only UDP at 250 Hz: PAIRS runs of --spin-us 0 and --spin-us US (both programs), alternated")
+    ap.add_argument("--spin-us", type=float, default=DEFAULT_SPIN_US, metavar="US",
+                    help=f"the spin budget of --spin-ab's second configuration (default {DEFAULT_SPIN_US:g})")
     args = ap.parse_args()
     for on in (False, True):
         for compiled in (False, True):
@@ -260,6 +315,9 @@ def main():
                   f"{c['sensor_messages_per_exchange']:.2f} sensor messages/exchange)")
     if args.codec_ab:
         codec_ab(args.codec_ab)
+        return
+    if args.spin_ab:
+        spin_ab(args.spin_ab, args.spin_us)
         return
     modes = ("off", "on") if args.sensors == "both" else (args.sensors,)
     combos = [("udp", 250.0)] if args.quick else \
@@ -288,7 +346,8 @@ def main():
               f"{split['link_send'] * 1e6 / n:.0f}, parse {split['link_parse'] * 1e6 / n:.0f}) + flight software "
               f"{fsw_work:.0f} us = {work:.0f} us{' (target <= 60 us)' if rate == 250.0 else ''}")
         line = (f"        mean exchange {per_exchange:.0f} us; answer wait median {s['answer_wait_us_median']:.0f} us, "
-                f"p99 {s['answer_wait_us_p99']:.0f} us; peak RSS sim {s['peak_rss_mb']['sim']:.0f} MB, "
+                f"p99 {s['answer_wait_us_p99']:.0f} us; CPU per exchange sim {s['cpu_s']['sim'] * 1e6 / n:.0f} us, "
+                f"fsw {s['cpu_s']['fsw'] * 1e6 / n:.0f} us; peak RSS sim {s['peak_rss_mb']['sim']:.0f} MB, "
                 f"fsw {s['peak_rss_mb']['fsw']:.0f} MB")
         if transport in raw:
             rtt = raw[transport]["median_us"]
