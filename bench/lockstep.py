@@ -26,6 +26,7 @@ import json
 import math
 import os
 import re
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -248,7 +249,7 @@ def figures_page(runs: dict, raw: dict, targets: dict) -> str:
 
 
 def _median(v: list) -> float:
-    return sorted(v)[len(v) // 2]
+    return statistics.median(v)
 
 
 def ab(pairs: int, what: str, configs: dict) -> dict:
