@@ -390,7 +390,7 @@ class Shell:
             "first_refusal": ls.first_refusal,
             "link_stats": st.as_dict(),
             "bad_frames": st.rx_bad_crc + st.rx_truncated + st.rx_unknown,
-            "spin": {"budget_us": self.link.spin_s * 1e6, **self.link.spin_counts},
+            "spin": {"budget_us": round(self.link.spin_s * 1e6, 3), **self.link.spin_counts},
             "time_split_s": {
                 "plant": ls.time_plant_s,
                 "codec": ls.time_codec_s,
