@@ -144,6 +144,9 @@ def lockstep_run(rate: float, out: Path, transport: str = "zenoh", sensors: str 
     s["cpu_s"] = {k: cpu1[k] - cpu0[k] if cpu0 else math.nan for k in cpu1}
     m = re.search(r"work per exchange \([^)]*\) ([0-9.]+) us", fsw_log)
     s["fsw_work_us_per_exchange"] = float(m.group(1)) if m else math.nan
+    # the part of the flight software's work the simulator waits for: decode to answer sent
+    m = re.search(r"answer latency \(decode to sent\) ([0-9.]+) us", fsw_log)
+    s["fsw_answer_us"] = float(m.group(1)) if m else math.nan
     m = re.search(r"spin before block [0-9.]+ us: (\d+) waits spun, (\d+) answered within it, (\d+) back-offs", fsw_log)
     s["fsw_spin"] = dict(zip(("spins", "hits", "backoffs"), map(int, m.groups()))) if m else None
     return s
@@ -215,8 +218,9 @@ def figures_page(runs: dict, raw: dict, targets: dict) -> str:
              "and vamex-fsw as separate processes. Work per exchange is measured inside both processes, "
              "waiting excluded. docs/processes.md, \"The lockstep hot path\", says where it goes.", "",
              "| link, rate, sensors | wall | real time | wall target | work per exchange: simulator + flight "
-             "software | work target | wall per exchange / (raw round trip + work) | peak RSS sim / fsw |",
-             "|---|---|---|---|---|---|---|---|"]
+             "software | work target | flight software's answer latency | wall per exchange / (raw round trip + "
+             "work) | peak RSS sim / fsw |",
+             "|---|---|---|---|---|---|---|---|---|"]
     ratios, rss = [], []
     for (transport, rate, mode), s in runs.items():
         wall, n = s["lockstep_wall_s"], s["exchanges"]
@@ -233,7 +237,7 @@ def figures_page(runs: dict, raw: dict, targets: dict) -> str:
         mem = s["peak_rss_mb"]
         rss += [mem["sim"], mem["fsw"]]
         lines.append(f"| {transport} {rate:.0f} Hz, {mode} | {wall:.1f} s | {s['sim_time_s'] / wall:.1f}x | {wall_t} | "
-                     f"{sim_w:.0f} + {fsw_w:.0f} = {work:.0f} us | {work_t} | {ratio} | "
+                     f"{sim_w:.0f} + {fsw_w:.0f} = {work:.0f} us | {work_t} | {s['fsw_answer_us']:.0f} us | {ratio} | "
                      f"{mem['sim']:.0f} / {mem['fsw']:.0f} MB |")
     lines.append("")
     if raw:
@@ -345,7 +349,8 @@ def main():
         print(f"        work per exchange: simulator {sim_work:.0f} us (compiled step {split['plant'] * 1e6 / n:.0f}, "
               f"codec {split['codec'] * 1e6 / n:.0f}, sensor codec {split['sensor_codec'] * 1e6 / n:.0f}, send "
               f"{split['link_send'] * 1e6 / n:.0f}, parse {split['link_parse'] * 1e6 / n:.0f}) + flight software "
-              f"{fsw_work:.0f} us = {work:.0f} us{' (target <= 60 us)' if rate == 250.0 else ''}")
+              f"{fsw_work:.0f} us = {work:.0f} us{' (target <= 60 us)' if rate == 250.0 else ''}; the flight "
+              f"software's answer latency (decode to sent) {s['fsw_answer_us']:.0f} us")
         line = (f"        mean exchange {per_exchange:.0f} us; answer wait median {s['answer_wait_us_median']:.0f} us, "
                 f"p99 {s['answer_wait_us_p99']:.0f} us; CPU per exchange sim {s['cpu_s']['sim'] * 1e6 / n:.0f} us, "
                 f"fsw {s['cpu_s']['fsw'] * 1e6 / n:.0f} us; peak RSS sim {s['peak_rss_mb']['sim']:.0f} MB, "
