@@ -384,7 +384,8 @@ class Autopilot:
         per = self.period_us
         return (self._peek is not None and frame is not None and last is not None and t - last == per
                 and self._interval == per and self._next_ctrl == t and not self._ops
-                and self.mode in GENERATOR_MODES and self._yaw_target is None and self.navigator is not None
+                and self.mode in GENERATOR_MODES and self.gen is not None and self._yaw_target is None
+                and self.navigator is not None
                 and not self._autostart_pending and per <= self.config.time_jump_s * 1e6)
 
     def _quick_step(self, t: int, truth, frame):

@@ -385,10 +385,15 @@ def test_dropped_answer_is_resent_and_the_trajectory_is_unchanged(tmp_path, refe
     run = fly(tmp_path, answer)
     assert run.rc == 0, run.stderr
     times = [m.time_usec for m in run.fsw.states]
-    assert times.count(50 * PERIOD_US) == 2 and len(times) == 301
-    assert times[50] == times[51] == 50 * PERIOD_US               # the SAME state again
-    assert run.fsw.states[50].get_msgbuf()[10:-2] == run.fsw.states[51].get_msgbuf()[10:-2]  # same payload
-    assert run.summary["resends"] == 1 and "resends             1" in run.stdout
+    # the lost answer costs one re-send (--resend 0.05 s); a loaded machine can delay the answer
+    # to the re-send that long too (clean-clone CI saw 4 more): every copy is the SAME state
+    copies = times.count(50 * PERIOD_US)
+    first = times.index(50 * PERIOD_US)
+    assert copies >= 2 and len(set(times)) == 300 and times == sorted(times)
+    assert all(run.fsw.states[first + k].get_msgbuf()[10:-2] == run.fsw.states[first].get_msgbuf()[10:-2]
+               for k in range(copies))                          # same payload
+    assert run.summary["resends"] == len(times) - 300 >= copies - 1
+    assert f"resends             {run.summary['resends']}" in run.stdout
     assert_same_trajectory(run.truth, reference.truth)
 
 
