@@ -583,12 +583,12 @@ class StepEncoder:
         self.w = w if w is not None else np.full(N_WIRE, -1.0)
         self.buf = np.zeros(BUFFER_BYTES, dtype=np.uint8)
         self.counts = np.zeros(2, dtype=np.int64)
-        self._no_frame = np.zeros(F.N_FRAME)
+        self.no_frame = np.zeros(F.N_FRAME)
 
     def encode(self, t_us: int, x, out, frame, seq: int, sysid: int, compid: int):
         """(datagram bytes, frames, sensor messages), or None: take the codec path."""
         sensed = frame is not None
-        n = encode_step_into(self.buf, t_us, x, out, self.g, sensed, frame if sensed else self._no_frame,
+        n = encode_step_into(self.buf, t_us, x, out, self.g, sensed, frame if sensed else self.no_frame,
                              self.w, seq, sysid, compid, self.counts)
         if n < 0:
             return None

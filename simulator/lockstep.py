@@ -11,6 +11,10 @@ pair for t_k, and the counters of everything the flight software sent. The shell
         link.send_messages(ls.handle(msg))        # replies (COMMAND_ACK), usually none
     ls.step()                                     # hold u_c over [t_k, t_k + period], t_(k+1)
 
+The shell's ordinary exchange is one compiled call instead: ``take_step`` takes the answer from
+the raw datagram, steps, and frames the next state's datagram (``exchange_into``), which
+``state_datagram`` then hands out if the sequence number is still the one it was framed with.
+
 With a sensor suite (simulator/sensors/suite.py) the state messages of t_k are preceded by that
 step's sensor messages and their SENSOR_STEP (protocol/sensor_messages.py, the closing rule of
 docs/processes.md): the suite is sampled inside the compiled step, once per step, so a re-send
@@ -30,8 +34,9 @@ from numba import njit
 
 from protocol import codec
 from protocol import mavlink_vamex as mv
+from protocol.hot_answer import ARMED, DECLINED, controls_into
 from protocol.hot_codec import LAYOUTS, frame_crc
-from protocol.hot_encode import StepEncoder
+from protocol.hot_encode import StepEncoder, encode_step_into
 from protocol.sensor_messages import WireSettings, step_messages
 from protocol.geodesy import GeodeticOrigin
 from protocol.rotation import body_from_ned, dcm_normalised, rope_angles_body
@@ -155,6 +160,42 @@ def advance_sensed_into(x, u_c, winds, prof, p, dt, work, out, aux, x_row, u_row
     sensors_close_step(x, p, t_us, st, frame)
 
 
+# --- compiled: the whole ordinary exchange in one call (issue 12) -----------------------------
+# ints[] of exchange_into / exchange_sensed_into: what they read, and the datagram length they write
+I_VEHICLE, I_T, I_SEQ, I_SYSID, I_COMPID, I_LENGTH, N_INTS = range(7)
+
+
+@njit(cache=True, error_model="numpy")
+def exchange_into(data, ints, w2, u_c, x, winds, prof, p, dt, work, out, aux, x_row, u_row, w_row, w6, f32, g,
+                  wc, buf, counts, no_frame, period_us):
+    """The answer for t_k taken from the raw datagram (protocol/hot_answer.controls_into), the
+    exchange's physics with it (advance_into) and the datagram of t_(k+1) (encode_step_into,
+    ints[I_LENGTH]: its length, -1 where the codec must decide), in one call: ARMED or DISARMED;
+    DECLINED with nothing done (take the answer the Python way)."""
+    got = controls_into(data, ints[I_VEHICLE], ints[I_T], w2, u_c, f32)
+    if got == DECLINED:
+        return got
+    advance_into(x, u_c, winds, prof, p, dt, work, out, aux, x_row, u_row, w_row, w6)
+    ints[I_LENGTH] = encode_step_into(buf, ints[I_T] + period_us, x, out, g, False, no_frame, wc, ints[I_SEQ],
+                                      ints[I_SYSID], ints[I_COMPID], counts)
+    return got
+
+
+@njit(cache=True, error_model="numpy")
+def exchange_sensed_into(data, ints, w2, u_c, x, winds, prof, p, dt, work, out, aux, x_row, u_row, w_row, w6,
+                         f32, g, wc, buf, counts, st, frame, dt_us, period_us):
+    """exchange_into with the sensor suite (advance_sensed_into): the next state's datagram
+    carries the sensor messages of the step too."""
+    got = controls_into(data, ints[I_VEHICLE], ints[I_T], w2, u_c, f32)
+    if got == DECLINED:
+        return got
+    advance_sensed_into(x, u_c, winds, prof, p, dt, work, out, aux, x_row, u_row, w_row, w6, ints[I_T], dt_us, st,
+                        frame)
+    ints[I_LENGTH] = encode_step_into(buf, ints[I_T] + period_us, x, out, g, True, frame, wc, ints[I_SEQ],
+                                      ints[I_SYSID], ints[I_COMPID], counts)
+    return got
+
+
 # --- the lockstep state machine ---------------------------------------------------------------
 @dataclass
 class Counters:
@@ -226,7 +267,6 @@ class Lockstep:
             self._prof = self._wind.prof
             self._winds = np.empty((self.n_sub, 6))
             self._wind.take_into(self._winds)     # the rows of the first step (its outputs at t_0 too)
-        self._winds_taken = True
         self._w6 = np.empty(6)
         self._wind_width = 3 if scenario is None else 6   # the truth log's wind: one, or each body's
         self._zero = np.zeros(6)
@@ -250,6 +290,8 @@ class Lockstep:
         self._aux = np.empty(N_AUX)
         w0 = step_wind(self.x, self._winds, 0, self._prof, self._w6)
         outputs_into(self.x, self.u_held, w0, self.p, self._out, self._aux)
+        if scenario is None:
+            self._draw_winds()                    # the first step's (its outputs at t_0 had the steady wind)
 
         # sensors: the suite is sampled inside the compiled step; its frame of t_0 now
         self.sensors = sensors
@@ -271,6 +313,13 @@ class Lockstep:
         self.compiled_codec = bool(compiled_codec)
         self._encoder = StepEncoder(self.origin, self._wire if sensors is not None else None)
         self._counted = False    # the sensor messages of this step counted (once, not per re-send)
+        # take_step: the answer, the step and the next state's datagram in one compiled call; the
+        # datagram kept with the sequence number and ids it was framed with (state_datagram)
+        self._ints = np.zeros(N_INTS, dtype=np.int64)
+        self._ints[I_VEHICLE] = self.vehicle_id
+        self._w2 = self.omega_max * self.omega_max      # codec.rotor_commands' scale, as it computes it
+        self._f32 = np.empty(1, np.float32)
+        self._framed: tuple | None = None               # (t_us, seq, sysid, compid, datagram or None)
 
         # truth log: the compiled step writes the rows (x, u_c, winds) of each exchange into a
         # fixed block, handed to the sink when full (simulator/truth_log.py): memory stays bounded
@@ -370,9 +419,13 @@ class Lockstep:
         number the compiled encoder leaves to the codec; then send state_messages()."""
         if not self.compiled_codec or self.t_us == self.t0_us:
             return None
-        t0 = time.perf_counter()
-        got = self._encoder.encode(self.t_us, self.x, self._out, self.frame, seq, sysid, compid)
-        self.time_codec_s += time.perf_counter() - t0
+        framed = self._framed
+        if framed is not None and framed[:4] == (self.t_us, seq, sysid, compid):
+            got = framed[4]               # framed by take_step with these numbers
+        else:
+            t0 = time.perf_counter()
+            got = self._encoder.encode(self.t_us, self.x, self._out, self.frame, seq, sysid, compid)
+            self.time_codec_s += time.perf_counter() - t0
         if got is None:
             return None
         data, frames, n = got
@@ -476,17 +529,19 @@ class Lockstep:
                                                msg.get_srcComponent())]
 
     # --- physics -------------------------------------------------------------------------
+    def _draw_winds(self) -> None:
+        """The winds of the next step, drawn when the last one ends (so the compiled exchange
+        finds them ready): the same draws in the same order as drawing them at its start."""
+        if self.scenario is not None:
+            self._wind.take_into(self._winds)
+        elif not self._wind.constant:
+            for s in range(self.n_sub):
+                self._winds[s] = self._wind.sample()
+
     def step(self) -> None:
         """Hold the accepted command over [t_k, t_k + period] (n_sub RK4 steps), then t_(k+1)."""
         if not self.has_command:
             raise RuntimeError(f"no accepted command for t = {self.t_us} us")
-        if self.scenario is not None:
-            if not self._winds_taken:
-                self._wind.take_into(self._winds)
-            self._winds_taken = False
-        elif not self._wind.constant:
-            for s in range(self.n_sub):
-                self._winds[s] = self._wind.sample()
         k = self._k
         t0 = time.perf_counter()
         if self.sensors is None:
@@ -497,6 +552,12 @@ class Lockstep:
                                 self._work, self._out, self._aux, self._log_x[k], self._log_u[k], self._log_w[k],
                                 self._w6, self.t_us, PHYSICS_DT_US, self.sensors.state, self.frame)
         self.time_plant_s += time.perf_counter() - t0
+        self._stepped()
+
+    def _stepped(self) -> None:
+        """The bookkeeping after the physics of an exchange: the truth log's row, the command
+        held, t_(k+1), the next step's winds; the codec's messages made at once without the
+        compiled codec."""
         if self._log:
             self._rows += 1
             self._k += 1
@@ -507,4 +568,38 @@ class Lockstep:
         self.t_us += self.period_us
         self.counters.exchanges += 1
         self._counted = False
+        self._draw_winds()
         self._msgs = None if self.compiled_codec else self._encode()
+
+    def take_step(self, data: bytes, seq: int, sysid: int, compid: int) -> bool:
+        """take_answer and step() in one compiled call for the ordinary answer, which also frames
+        the datagram of t_(k+1) with sequence numbers from seq and these ids (state_datagram
+        gives it, if nothing else was sent in between): True. False, with nothing done, for any
+        other datagram or state of the exchange (then take_answer or parse it)."""
+        if self.has_command or not self.compiled_codec:
+            return False
+        ints = self._ints
+        ints[I_T], ints[I_SEQ], ints[I_SYSID], ints[I_COMPID] = self.t_us, seq, sysid, compid
+        k = self._k
+        enc = self._encoder
+        t0 = time.perf_counter()
+        if self.sensors is None:
+            got = exchange_into(data, ints, self._w2, self.u_next, self.x, self._winds, self._prof, self.p,
+                                PHYSICS_DT_US * 1e-6, self._work, self._out, self._aux, self._log_x[k], self._log_u[k],
+                                self._log_w[k], self._w6, self._f32, enc.g, enc.w, enc.buf, enc.counts,
+                                enc.no_frame, self.period_us)
+        else:
+            got = exchange_sensed_into(data, ints, self._w2, self.u_next, self.x, self._winds, self._prof, self.p,
+                                       PHYSICS_DT_US * 1e-6, self._work, self._out, self._aux, self._log_x[k],
+                                       self._log_u[k], self._log_w[k], self._w6, self._f32, enc.g, enc.w, enc.buf,
+                                       enc.counts, self.sensors.state, self.frame, PHYSICS_DT_US, self.period_us)
+        self.time_plant_s += time.perf_counter() - t0
+        if got == DECLINED:
+            return False
+        if got != ARMED:
+            self.counters.disarmed += 1
+        n = int(ints[I_LENGTH])
+        self._stepped()
+        datagram = (enc.buf[:n].tobytes(), int(enc.counts[0]), int(enc.counts[1])) if n >= 0 else None
+        self._framed = (self.t_us, seq, sysid, compid, datagram)
+        return True

@@ -29,7 +29,8 @@ from protocol.wakeup import install_signal_wakeup
 
 from . import plant
 from . import state_layout as S
-from .lockstep import SIM_COMPONENT, Lockstep, advance_into, advance_sensed_into, period_from_rate
+from .lockstep import (N_INTS, SIM_COMPONENT, Lockstep, advance_into, advance_sensed_into, exchange_into,
+                       exchange_sensed_into, period_from_rate)
 from .params import DEFAULT_VEHICLE, ParameterError, load_vehicle
 from .sensors.suite import DEFAULT_DIR as DEFAULT_SENSOR_DIR
 from .sensors.suite import DEFAULT_SEED as DEFAULT_SENSOR_SEED
@@ -181,6 +182,15 @@ def warm_up(ls: Lockstep) -> None:
                             np.empty(6), 0, 1000, spare.state, spare.frame)
     # and the step encoder (a scratch encode: it writes only its own buffer)
     ls._encoder.encode(ls.period_us, ls.x, ls._out, ls.frame, 0, ls.vehicle_id, 1)
+    # and the whole exchange in one call (Lockstep.take_step), with and without sensors: an empty
+    # datagram is declined before anything is read or written
+    enc = ls._encoder
+    common = (np.zeros(N_INTS, dtype=np.int64), 1.0, np.zeros(6), x, ls._winds.copy(), ls._prof, ls.p, 1e-3,
+              np.empty((6, S.N_STATE)), np.empty_like(ls._out), np.empty_like(ls._aux), *rows, np.empty(6),
+              np.empty(1, np.float32), enc.g, enc.w, np.empty_like(enc.buf), np.empty_like(enc.counts))
+    exchange_into(b"", *common, enc.no_frame, ls.period_us)
+    if ls.sensors is not None:
+        exchange_sensed_into(b"", *common, spare.state, spare.frame, 1000, ls.period_us)
 
 
 class Shell:
@@ -289,13 +299,18 @@ class Shell:
                     ls.counters.ignored += 1
 
     def _take_chunks(self, chunks) -> None:
-        """Received datagrams in order: the ordinary answer taken whole (Lockstep.take_answer),
-        anything else parsed and handled message by message, as _dispatch does."""
-        link, take = self.link, self.ls.take_answer
+        """Received datagrams in order: the ordinary answer taken whole, with the step it starts
+        and the next state's datagram in the same compiled call (Lockstep.take_step) or alone
+        (Lockstep.take_answer), anything else parsed and handled message by message, as
+        _dispatch does."""
+        ls, link = self.ls, self.link
+        take_step, take, mav = ls.take_step, ls.take_answer, link.mav
         for chunk in chunks:
             t0 = _perf_ns()
-            if take(chunk):
-                link.parsed(chunk, 1, _perf_ns() - t0)
+            plant0 = ls.time_plant_s
+            if take_step(chunk, mav.seq, mav.srcSystem, mav.srcComponent) or take(chunk):
+                # the physics in take_step is the plant's time, not the parse's
+                link.parsed(chunk, 1, _perf_ns() - t0 - int((ls.time_plant_s - plant0) * 1e9))
                 self.answers_taken += 1
             else:
                 msgs = link.parse(chunk)
@@ -351,14 +366,15 @@ class Shell:
                         return EXIT_OK
                 send_state()
                 first = last = now = _perf()
-                while not ls.has_command:
+                answered = ls.counters.exchanges    # changes when take_step took the answer and stepped
+                while not ls.has_command and ls.counters.exchanges == answered:
                     t0 = _perf()
                     got = recv(min(last + resend_s, first + peer_timeout_s) - t0)
                     now = _perf()
                     self.time_recv_s += now - t0
                     if got:
                         dispatch(got)
-                        if ls.has_command:
+                        if ls.has_command or ls.counters.exchanges != answered:
                             break
                     if self._stopping():
                         return EXIT_OK
@@ -374,7 +390,8 @@ class Shell:
                         ls.counters.resends += 1
                         last = now
                 wait_add(now - first)             # state out -> its command in (transport + fsw)
-                ls.step()
+                if ls.has_command:                # taken, not yet stepped (take_step did both)
+                    ls.step()
         finally:
             self.loop_end = _perf()
 

@@ -4,11 +4,14 @@ refusals over ordinary and spoiled answers; whatever it declines changes nothing
 import math
 
 import numpy as np
+import pytest
 
 from protocol import mavlink_vamex as mv
 from protocol.links import open_link
+from simulator import plant
 from simulator.lockstep import Lockstep
 from simulator.params import DEFAULT_VEHICLE, load_vehicle
+from simulator.sensors.suite import SensorSuite
 
 SYS = 1
 
@@ -82,3 +85,82 @@ def test_take_answer_is_handle():
     c = a.counters
     assert taken > 2000 and declined > 700
     assert min(c.refused, c.stale, c.duplicates, c.not_lockstep, c.other_system, c.disarmed) > 0
+
+
+@pytest.mark.parametrize("sensed", [False, True])
+def test_take_step_is_take_answer_then_step(sensed):
+    """take_step (the answer, the step and the next state's datagram in one compiled call)
+    against take_answer or handle() and then step(): the same counters, plant state, sensor
+    frame, truth log and datagrams, over ordinary and spoiled answers; whatever it declines
+    changes nothing."""
+    rng = np.random.default_rng(11)
+    vp = load_vehicle(DEFAULT_VEHICLE)
+    p = plant.pack(vp)
+    a, b = (Lockstep(vp, vehicle_id=SYS, p=p, sensors=SensorSuite(p, 3) if sensed else None)
+            for _ in range(2))
+    stepped = declined = 0
+    for k in range(1500):
+        for ls in (a, b):
+            if ls.has_command:
+                ls.step()
+        data = _answer(rng, a)
+        seq = (7 * k) % 256
+        before = _state(a)
+        if a.take_step(data, seq, SYS, 25):
+            stepped += 1
+            assert b.take_answer(data)
+            b.step()
+            # the datagram take_step framed, and one framed after something else was sent
+            assert a.state_datagram(seq, SYS, 25) == b.state_datagram(seq, SYS, 25)
+            assert a.state_datagram((seq + 2) % 256, SYS, 25) == b.state_datagram((seq + 2) % 256, SYS, 25)
+        else:
+            assert _state(a) == before          # declined: nothing done
+            declined += 1
+            for ls in (a, b):
+                if not ls.take_answer(data):
+                    _by_messages(ls, data)
+        assert _state(a) == _state(b), k
+        np.testing.assert_array_equal(a.x, b.x)
+        if sensed:
+            np.testing.assert_array_equal(a.frame, b.frame)
+    assert stepped > 400 and declined > 800
+    assert a.counters.disarmed > 0
+    ta, tb = a.truth(), b.truth()
+    for key in ta:
+        np.testing.assert_array_equal(ta[key], tb[key], err_msg=key)
+
+
+WARM_CHECK = r"""
+import math, sys
+import numpy as np
+from protocol import mavlink_vamex as mv
+from simulator import lockstep, plant
+from simulator.lockstep import Lockstep
+from simulator.params import DEFAULT_VEHICLE, load_vehicle
+from simulator.process import warm_up
+from simulator.sensors.suite import SensorSuite
+vp = load_vehicle(DEFAULT_VEHICLE)
+p = plant.pack(vp)
+fns = (lockstep.exchange_into, lockstep.exchange_sensed_into)
+pk = mv.MAVLink(None, srcSystem=1, srcComponent=1)
+for sensed in (False, True):
+    ls = Lockstep(vp, p=p, sensors=SensorSuite(p, 3) if sensed else None)
+    warm_up(ls)
+    before = [len(f.signatures) for f in fns]
+    taken = 0
+    for k in range(5):
+        data = mv.MAVLink_hil_actuator_controls_message(ls.t_us, [0.5] * 6 + [0.0] * 10, 128, 1).pack(pk)
+        taken += ls.take_step(bytes(data), k, 1, 25)
+    print(taken, before == [len(f.signatures) for f in fns])
+"""
+
+
+def test_warm_up_loads_the_whole_exchange_call():
+    """vamex-sim's warm_up loads take_step's compiled call with the types it is called with:
+    nothing compiles in the middle of a flight (in a fresh interpreter, where nothing else
+    has compiled it)."""
+    import subprocess
+    import sys
+    out = subprocess.run([sys.executable, "-c", WARM_CHECK], capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["5", "True", "5", "True"]
