@@ -378,15 +378,40 @@ class Autopilot:
     def _quick(self, t: int, frame) -> bool:
         """Is state t an ordinary exchange of a flight on the trajectory generator, on which
         _step_decoded would do nothing but the control step and its bookkeeping? The next
-        period after the last state, the control step due, no command waiting, no heading to
-        hold, the generator's next output already evaluated (finish_step)."""
+        period after the last state (quick_time), with a sensor frame."""
+        return frame is not None and t == self._quick_next()
+
+    def _quick_next(self):
+        """The time of the next state if it can be an ordinary exchange (_quick), else None: the
+        control step due at the next period, no command waiting, no heading to hold, the
+        generator's next output already evaluated (finish_step) and still its next output."""
         last = self._t_last
+        if last is None:
+            return None
         per = self.period_us
-        return (self._peek is not None and frame is not None and last is not None and t - last == per
-                and self._interval == per and self._next_ctrl == t and not self._ops
+        t = last + per
+        if (self._peek is not None and self._interval == per and self._next_ctrl == t and not self._ops
                 and self.mode in GENERATOR_MODES and self.gen is not None and self._yaw_target is None
-                and self.navigator is not None
-                and not self._autostart_pending and per <= self.config.time_jump_s * 1e6)
+                and self.navigator is not None and not self._autostart_pending
+                and per <= self.config.time_jump_s * 1e6 and self.gen.peek_fits(self._peek, per)):
+            return t
+        return None
+
+    def quick_time(self):
+        """For vamex-fsw's compiled exchange (flightsw/quick_exchange.py), on truth navigation:
+        the time of the next state if it can be an ordinary exchange, else None. Its command is
+        then command_from_into on the decoded truth, the position command quick_position(), this
+        period, and the answer's armed flag quick_flag(); quick_answered() does the rest."""
+        return None if self.on_estimator else self._quick_next()
+
+    def quick_position(self):
+        """The position command of the next ordinary exchange: the generator's peeked output."""
+        return self._peek[2]
+
+    def quick_flag(self) -> int:
+        """The armed flag of the answer to an ordinary exchange (the generator's modes are armed,
+        and a control step in them changes the mode only to another armed one)."""
+        return _ARMED_FLAG if self.mode in ARMED_MODES else 0
 
     def _quick_step(self, t: int, truth, frame):
         """step_truth on an ordinary exchange (_quick): what _step_decoded and _control_step do
@@ -394,35 +419,39 @@ class Autopilot:
         evaluated after the last answer, and the fault check waits for finish_step, as on
         truth navigation the navigator's step does. tests/test_fsw_step_truth.py compares it
         with step()."""
+        if self.on_estimator:
+            self.navigator.step(frame, False)          # flying: not at rest (_navigate)
+            src = self.navigator.meas
+        else:
+            src = truth
+        rc = self.r_c
+        rc[0], rc[1], rc[2] = self.quick_position()
+        ok = command_from_into(src, self.x, self.p, self.meas, rc, self.yaw_rate_c, self.period_us * 1e-6, self.w2,
+                               self.u, self.sig, self._c6)
+        return self.quick_answered(t, frame, ok)
+
+    def quick_answered(self, t: int, frame, ok: bool):
+        """The bookkeeping of an ordinary exchange (_quick) whose command has been computed into
+        the controls' buffer (ok: command_from_into's result): the answer's key (_answer_key)."""
         st = self.stats
         st.exchanges += 1
         self.quick_steps += 1
         per = self.period_us
         self._interval = per
-        if self.on_estimator:
-            self.navigator.step(frame, False)          # flying: not at rest (_navigate)
-            src = self.navigator.meas
-        else:
-            self._deferred = (frame, False)
-            src = truth
+        if not self.on_estimator:
+            self._deferred = (frame, False)            # the navigator's step: finish_step
         self._check_deferred = True
         self._rope_ok = True                           # hil and rope: truth_messages_from
         self._t_last = self.t_us = t
         self._next_ctrl = t + per                      # _control_step from here
         st.steps += 1
-        gen = self.gen
-        raw = gen.step_peeked(self._peek, per)
+        r, v, _a, idx, reached = self.gen.step_peeked(self._peek, per)    # it fits: _quick_next
         self._peek = None
-        if raw is None:
-            raw = gen._step_raw(per)
-        r, v, _a, idx, reached = raw
         rc, vc = self.r_c, self.v_c
         rc[0], rc[1], rc[2] = r
         vc[0], vc[1], vc[2] = v
-        c6 = self._c6
-        if command_from_into(src, self.x, self.p, self.meas, rc, self.yaw_rate_c, per * 1e-6, self.w2, self.u,
-                             self.sig, c6):
-            self._controls = c6.tolist() + _ZEROS10
+        if ok:
+            self._controls = self._c6.tolist() + _ZEROS10
         else:
             self._bad_output(1)
         self._after_command(reached, idx, per)

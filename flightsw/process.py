@@ -36,6 +36,7 @@ import numpy as np
 from protocol import mavlink_vamex as mav
 from protocol.fast_exit import run_and_exit
 from protocol.hot_codec import parse_frames
+from protocol.hot_decode import whole_step_closed
 from protocol.hot_encode import geodesy_constants
 from protocol.link_zenoh import open_session, session_options
 from protocol.links import DEFAULT_SPIN_US, LinkError, open_link
@@ -52,6 +53,7 @@ from .autopilot_config import DEFAULT_AUTOPILOT, AutopilotConfigError, load_auto
 from .services.commands import CommandHandler
 from .control.controller_params import DEFAULT_CONTROLLER, ControllerParamsError, load_controller_params
 from .failsafe import GcsWatch
+from .quick_exchange import Q_ANSWERED, Q_COMMANDED, QuickExchange
 from .services.mission_protocol import MissionProtocol
 from .navigation.balloon_params import DEFAULT_BALLOON_ESTIMATOR
 from .navigation.navigator import Navigator
@@ -133,6 +135,7 @@ class FlightSoftware:
         self.signer: Signer | None = None
         self.fast_steps = 0       # steps decoded whole by the compiled path (the rest message by message)
         self.compiled_step = False
+        self._quick = QuickExchange()   # the ordinary exchange in flight in one compiled call
         try:
             self.sim = self._open(sim_url)
             self.sim.light = True      # the lockstep messages as hot_codec.LightMessage (issue 12)
@@ -252,13 +255,32 @@ class FlightSoftware:
     def _whole_step(self, chunk: bytes, now: float) -> bool:
         """A step datagram decoded in one compiled call (FrameAssembler.decode_whole_step) and
         answered, with the state _on_sim_message would leave; False (nothing done) for any
-        datagram that is not an ordinary new step, or while a state waits for its ROPE_STATE."""
+        datagram that is not an ordinary new step, or while a state waits for its ROPE_STATE.
+        An ordinary exchange in flight on truth navigation is answered by the same call
+        (flightsw/quick_exchange.py), and sent before anything else is done."""
         if self._pending_hil is not None or self._pending_rope is not None:
             return False
         t0 = time.perf_counter_ns()
-        fa = self.frames
-        fa.require_announcement = self.ap.on_estimator
-        got = fa.decode_whole_step(chunk, self.system_id)
+        ap, fa, sim = self.ap, self.frames, self.sim
+        fa.require_announcement = ap.on_estimator
+        t_quick = ap.quick_time() if self.compiled_step else None
+        status = t1 = t2 = None
+        if t_quick is None:
+            got = fa.decode_whole_step(chunk, self.system_id)
+        else:
+            mav = sim.mav
+            ran = self._quick.run(chunk, fa, self.system_id, ap, t_quick, ap.quick_flag(), mav.seq, mav.srcSystem,
+                                  mav.srcComponent)
+            if ran is None or ran[0] < 0:
+                return False
+            status = ran[0]
+            if status == Q_ANSWERED:
+                t1 = time.perf_counter_ns()
+                sim.send(self._quick.answer(), 1)
+                mav.seq = (mav.seq + 1) % 256
+                t2 = time.perf_counter_ns()
+                self.answer_ns += t2 - t0
+            got = whole_step_closed(fa, ran[1], ran[2])   # (answered: a new step, never None)
         if got is None:
             return False
         frame, state_pos, frames = got
@@ -266,12 +288,15 @@ class FlightSoftware:
         self._rope_seen = True
         self._pending_since = now
         try:
-            if fa.truth_ok:
-                self.sim.parsed(chunk, frames, time.perf_counter_ns() - t0)
+            if status == Q_ANSWERED or status == Q_COMMANDED:
+                sim.parsed(chunk, frames, (t1 or time.perf_counter_ns()) - t0)
+                self._quick_answered(status, frame, chunk, state_pos, now, t0, t1, t2)
+            elif fa.truth_ok:
+                sim.parsed(chunk, frames, time.perf_counter_ns() - t0)
                 self._exchange_truth(fa.truth, frame, chunk, state_pos, now, t0)
             else:                          # a truth value the autopilot refuses: it says why
                 hil, rope = parse_frames(chunk[state_pos:], None, light=True)[0]
-                self.sim.parsed(chunk, frames, time.perf_counter_ns() - t0)
+                sim.parsed(chunk, frames, time.perf_counter_ns() - t0)
                 self._exchange(hil, rope, frame, now)
         except Exception as e:             # as _on_sim: nothing the simulator sends may stop the vehicle
             self.sim_errors += 1
@@ -361,6 +386,26 @@ class FlightSoftware:
             ap.finish_step()
         if ap.t_us == t_state:
             ap.truth_messages_from(chunk, state_pos)
+        self._after_answer(t_state, now, t0, t1, t2)
+
+    def _quick_answered(self, status: int, frame, chunk: bytes, state_pos: int, now: float, t0: int, t1, t2) -> None:
+        """_exchange_truth for a step whose command the compiled exchange computed: answered
+        already (Q_ANSWERED), or to be answered now with the controls held (Q_COMMANDED, a command
+        that is not finite); then the autopilot's bookkeeping and what follows an answer."""
+        ap = self.ap
+        t_state = self.frames.last_closed
+        try:
+            key = ap.quick_answered(t_state, frame, status == Q_ANSWERED)
+            if status == Q_COMMANDED:
+                sim = self.sim
+                data = sim.pack_values(ID_ACTUATOR_CONTROLS, answer_values(key))
+                t1 = time.perf_counter_ns()
+                sim.send(data, 1)
+                t2 = time.perf_counter_ns()
+                self.answer_ns += t2 - t0
+        finally:
+            ap.finish_step()
+        ap.truth_messages_from(chunk, state_pos)
         self._after_answer(t_state, now, t0, t1, t2)
 
     def _exchange(self, hil, rope, frame, now: float) -> None:
@@ -566,6 +611,9 @@ def _warm_up(ap: Autopilot) -> None:
     command_from_into(meas.copy(), x, ap.p, meas, np.array([0.0, 0.0, -0.2]), float(ap.yaw_rate_c),
                       ap.period_us * 1e-6, float(ap.w2), u, sig, np.zeros(6))     # Autopilot._quick_step's
     FrameAssembler().decode_whole_step(bytes(32), 1)    # the compiled step decoder (declines this)
+    fa = FrameAssembler()                                # ... and the whole exchange (declines it too)
+    fa.truth_geodesy = geodesy_constants(ap.origin)
+    QuickExchange().run(bytes(32), fa, 1, ap, None, 0, 0, 1, 1)
     nav = ap.navigator
     if nav is not None:                  # the navigator's compiled step, then a fresh start
         f = new_frame()

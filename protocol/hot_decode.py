@@ -399,6 +399,21 @@ def close_whole_step(fa, data: bytes, sysid: int):
     """FrameAssembler.decode_whole_step's work: decode, then the assembler's state as if the
     datagram's messages had been fed one by one. With fa.truth_geodesy set, the truth numbers
     go into fa.truth and fa.truth_ok says whether they are there."""
+    args = whole_step_inputs(fa, data)
+    if args is None:
+        return None
+    data_u8, period, last, seen = args
+    frame = np.empty(F.N_FRAME)
+    info = fa._whole_info
+    fa.truth_ok = False
+    if decode_step_into(data_u8, sysid, period, last, seen, frame, info, fa.truth_geodesy, fa.truth) != 0:
+        return None
+    return whole_step_closed(fa, frame, info)
+
+
+def whole_step_inputs(fa, data: bytes):
+    """decode_step_into's arguments from the assembler's state: (data as uint8, period_us,
+    last_closed, period_seen), each -1 for None; None where only the messages can decide."""
     if fa._t is not None:                 # a step half assembled: only the messages can finish it
         return None
     last, seen, period = fa.last_closed, fa._period_seen, fa.period_us
@@ -409,15 +424,16 @@ def close_whole_step(fa, data: bytes, sysid: int):
             return None
     if type(data) is not bytes:           # a writable buffer is another numba type: another compile
         data = bytes(data)
-    frame = np.empty(F.N_FRAME)
-    info = fa._whole_info
-    fa.truth_ok = False
-    status = decode_step_into(np.frombuffer(data, np.uint8), sysid, _opt(period), _opt(last), _opt(seen), frame,
-                              info, fa.truth_geodesy, fa.truth)
-    if status != 0:
-        return None
+    return np.frombuffer(data, np.uint8), _opt(period), _opt(last), _opt(seen)
+
+
+def whole_step_closed(fa, frame, info):
+    """The assembler's state after a datagram decode_step_into decoded (status 0): (frame,
+    offset of HIL_STATE_QUATERNION, frames), or None (a re-send, or a restarted simulator: the
+    messages decide), with nothing changed."""
+    last = fa.last_closed
     t = int(info[I_TIME])
-    if last is not None and t <= last:    # a re-send, or a restarted simulator: the messages decide
+    if last is not None and t <= last:
         return None
     c = fa.counters
     fa.sensors_seen = fa.announced = True

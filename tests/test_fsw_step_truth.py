@@ -121,3 +121,86 @@ def test_step_truth_answers_and_navigates_as_step(navigation):
     if navigation == "truth":             # (on the estimator it aligns first: no landing by then)
         assert any("touchdown" in text for _, text in slow.events), slow.events
     assert fast.events == slow.events
+
+
+def test_the_compiled_exchange_answers_as_step():
+    """vamex-fsw's whole exchange in one compiled call (flightsw/quick_exchange.py), driven as
+    flightsw/process.py drives it, against Autopilot.step on the same datagrams: the same answer
+    bytes (framed in the call with the link's sequence number), navigator, mode, counters and
+    events; most of the flight goes that way, and nothing compiles after the warm-up."""
+    from flightsw import quick_exchange as Q
+    from flightsw.process import _warm_up
+    from protocol.hot_codec import encode_frame
+    from protocol.hot_decode import whole_step_closed
+    vp = load_vehicle(DEFAULT_VEHICLE)
+    p = plant.pack(vp)
+    ls = Lockstep(vp, period_us=4000, end_time_us=30_000_000, log=False, p=p, sensors=SensorSuite(p, 7))
+    quick, slow = _autopilot("truth"), _autopilot("truth")
+    _warm_up(quick)
+    compiled = _signatures() | {"quick_exchange_into": len(Q.quick_exchange_into.signatures)}
+    fa_q, fa_slow = FrameAssembler(), FrameAssembler()
+    fa_q.truth_geodesy = geodesy_constants(quick.origin)
+    for ap in (quick, slow):
+        ap.check_actuator_scale(ls.scale_message())
+    qx = Q.QuickExchange()
+    lay = LAYOUTS[mv.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS]
+    answered = commanded = 0
+    seq = 0
+    answer_seq = 3
+    while not ls.end_reached:
+        got = ls.state_datagram(seq, SYS, 25)
+        if got is None:
+            msgs = [m for m in ls.state_messages() if m.get_type() != "HIL_ACTUATOR_SCALE"]
+            pk = mv.MAVLink(None, srcSystem=SYS, srcComponent=25)
+            data = b"".join(m.pack(pk) for m in msgs)
+        else:
+            data = got[0]
+        seq = (seq + 10) % 256
+        if ls.t_us == 1_600_000 and not slow.armed:
+            for ap in (quick, slow):
+                assert ap.arm(hil_fresh=True)[0] == 0 and ap.start_mission()[0] == 0
+        ref = fa_slow.decode_whole_step(data, SYS)
+        t_quick = quick.quick_time()
+        if ref is None or t_quick is None:        # the other paths: tested above
+            whole = fa_q.decode_whole_step(data, SYS)
+            assert (whole is None) == (ref is None)
+            if whole is None:
+                closed = None
+                for m in parse_frames(data, None, light=True)[0]:
+                    if m.get_msgId() != mv.MAVLINK_MSG_ID_ROPE_STATE:
+                        closed = fa_q.feed(m)
+                        fa_slow.feed(m)
+                hil, rope = parse_frames(data, None, light=True)[0][-2:]
+                answer, want = quick.step(hil, rope, closed), slow.step(hil, rope, closed)
+                values = lay.values_of(answer)
+            else:
+                values = answer_values(quick.step_truth(fa_q.last_closed, fa_q.truth, whole[0]))
+                quick.finish_step()
+                hil, rope = parse_frames(data[whole[1]:], None, light=True)[0]
+                want = slow.step(hil, rope, ref[0])
+        else:
+            status, frame, info = qx.run(data, fa_q, SYS, quick, t_quick, quick.quick_flag(), answer_seq, SYS, 1)
+            assert status in (Q.Q_ANSWERED, Q.Q_COMMANDED)
+            sent = qx.answer() if status == Q.Q_ANSWERED else None
+            assert whole_step_closed(fa_q, frame, info) is not None
+            key = quick.quick_answered(fa_q.last_closed, frame, status == Q.Q_ANSWERED)
+            quick.finish_step()
+            values = answer_values(key)
+            hil, rope = parse_frames(data[info[3]:], None, light=True)[0]
+            want = slow.step(hil, rope, ref[0])
+            if sent is not None:
+                answered += 1
+                assert sent == encode_frame(mv.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS, values, answer_seq, SYS, 1)
+            else:
+                commanded += 1
+            answer_seq = (answer_seq + 1) % 256
+        assert values == lay.values_of(want)
+        for a, b in zip(_nav_state(quick), _nav_state(slow)):
+            np.testing.assert_array_equal(a, b)
+        ls.handle(_wire(lay.message(values)))
+        ls.step()
+    assert answered > 0.8 * ls.counters.exchanges and commanded == 0
+    assert _signatures() | {"quick_exchange_into": len(Q.quick_exchange_into.signatures)} == compiled
+    assert quick.mode == slow.mode and quick.stats == slow.stats and quick.events == slow.events
+    assert any("touchdown" in text for _, text in slow.events), slow.events
+    assert quick.r_c.tolist() == slow.r_c.tolist() and quick.v_c.tolist() == slow.v_c.tolist()

@@ -311,14 +311,20 @@ class TrajectoryGenerator:
         r, v, a = ph.eval(t)
         return ph, t, r, v, a
 
+    def peek_fits(self, peek, dt_us: int) -> bool:
+        """Whether step_peeked(peek, dt_us) would take the peek: the generator has not changed
+        since it was made (stepped, another phase, an event, a resume)."""
+        ph, t = peek[0], peek[1]
+        return not (ph is not self._phase or t != self._t_next or self._events or dt_us <= 0
+                    or (ph.end_us is not None and t >= ph.end_us))
+
     def step_peeked(self, peek, dt_us: int):
         """_step_raw(dt_us) given a peek() made since the last step: the same output without
         evaluating again (a phase's eval is a function of time only); None, with nothing done,
-        if the generator has changed since (stepped, another phase, an event, a resume)."""
-        ph, t, r, v, a = peek
-        if (ph is not self._phase or t != self._t_next or self._events or dt_us <= 0
-                or (ph.end_us is not None and t >= ph.end_us)):
+        unless the peek fits (peek_fits)."""
+        if not self.peek_fits(peek, dt_us):
             return None
+        ph, t, r, v, a = peek
         self._last = (t, r, v, a)
         self._t_next = t + dt_us
         return r, v, a, self._current_seq(), ()
