@@ -3,9 +3,9 @@
 Run: .venv/bin/python bench/lockstep.py
 vamex-sim (--speed 0) and vamex-fsw (--mission digital8 --autostart, navigation truth, no ground
 station, --stats) over UDP on loopback (the fastest local link, vamex-sitl's default) and over
-zenoh (default and low-latency transport), at 250 Hz and 1 kHz exchange. Prints per run: the
-lockstep wall time and real-time factor; the work per exchange measured inside each process,
-waiting excluded (simulator: compiled step, codecs, shell, send, parse; flight software: parse,
+zenoh (vamex-sitl's bus, on zenoh's low-latency transport; zenoh-std: the standard transport), at
+250 Hz and 1 kHz exchange. Prints per run: the lockstep wall time and real-time factor; the
+work per exchange measured inside each process, waiting excluded (simulator: compiled step, codecs, shell, send, parse; flight software: parse,
 sensor frames, step, send) and their sum; the answer wait; each process's peak resident memory;
 and the ratio of wall time per exchange to (that link's raw round trip + the work), with raw
 round trips of the same payload between two Python processes measured in the same run.
@@ -37,6 +37,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from protocol.links import DEFAULT_SPIN_US  # noqa: E402
+from protocol.zenoh_runtime import SINGLE_RUNTIME  # noqa: E402
 from sitl.processes import Bus, ProcessGroup, console, free_port  # noqa: E402
 
 FLIGHT_S = 180.0
@@ -106,11 +107,12 @@ def in_process_cost(sensors: bool, n: int = 5000, compiled: bool = True) -> dict
 
 def lockstep_run(rate: float, out: Path, transport: str = "zenoh", sensors: str = "on",
                  codec: str = "compiled", spin_us: float | None = None) -> dict:
-    """transport: "zenoh" (default transport), "zenoh-ll" (zenoh's low-latency transport) or "udp";
+    """transport: "zenoh" (vamex-sitl's bus: zenoh's low-latency transport), "zenoh-std" (the
+    standard transport) or "udp";
     codec: --codec of both programs (compiled step datagrams, or the codec's messages); spin_us:
     --spin-us of both programs (None: their default). Adds each process's CPU time from the
     start of the lockstep to the simulator's exit (cpu_s)."""
-    bus = Bus.new(1, lowlatency=transport == "zenoh-ll")
+    bus = Bus.new(1, lowlatency=transport == "zenoh")
     if transport.startswith("zenoh"):
         sim_url, fsw_url = bus.sim, bus.fsw_sim
     else:
@@ -169,7 +171,7 @@ else:
     import zenoh
     c = zenoh.Config()
     c.insert_json5("scouting/multicast/enabled", "false")
-    if kind == "zenoh-ll":
+    if kind == "zenoh":                 # as vamex-sitl's bus (the programs' runtime: raw_round_trip)
         c.insert_json5("transport/unicast/lowlatency", "true")
         c.insert_json5("transport/unicast/qos/enabled", "false")
     ep = json.dumps([f"tcp/127.0.0.1:{port}"])
@@ -194,12 +196,15 @@ print(json.dumps({"median_us": r[len(r) // 2] * 1e6, "p99_us": r[int(len(r) * 0.
 
 
 def raw_round_trip(kind: str, n: int = 3000) -> dict:
+    """Median and p99 round trip of PAYLOAD bytes between two Python processes: UDP, or zenoh
+    with the programs' runtime (protocol/zenoh_runtime.py) and a FIFO receive, as their links."""
     port = free_port()
-    echo = subprocess.Popen([sys.executable, "-c", PING, kind, "echo", str(port), str(n)])
+    env = {**os.environ, "ZENOH_RUNTIME": os.environ.get("ZENOH_RUNTIME", SINGLE_RUNTIME)}
+    echo = subprocess.Popen([sys.executable, "-c", PING, kind, "echo", str(port), str(n)], env=env)
     time.sleep(0.5)
     try:
         out = subprocess.run([sys.executable, "-c", PING, kind, "ping", str(port), str(n)],
-                             capture_output=True, text=True, timeout=120, check=True)
+                             capture_output=True, text=True, timeout=120, check=True, env=env)
         return json.loads(out.stdout.strip().splitlines()[-1])
     finally:
         echo.kill()
@@ -326,14 +331,14 @@ def main():
         return
     modes = ("off", "on") if args.sensors == "both" else (args.sensors,)
     combos = [("udp", 250.0)] if args.quick else \
-        [("udp", 250.0), ("udp", 1000.0), ("zenoh", 250.0), ("zenoh-ll", 250.0), ("zenoh", 1000.0)]
+        [("udp", 250.0), ("udp", 1000.0), ("zenoh", 250.0), ("zenoh-std", 250.0), ("zenoh", 1000.0)]
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp)
         runs = {}
         for transport, rate in combos:
             for mode in modes:
                 runs[(transport, rate, mode)] = lockstep_run(rate, out, transport, mode)
-    raw = {} if args.quick else {kind: raw_round_trip(kind) for kind in ("zenoh", "zenoh-ll", "udp")}
+    raw = {} if args.quick else {kind: raw_round_trip(kind) for kind in ("zenoh", "zenoh-std", "udp")}
     targets = {("udp", 250.0): 6.0, ("udp", 1000.0): 20.0, ("zenoh", 250.0): 15.0}
     for (transport, rate, mode), s in runs.items():
         wall = s["lockstep_wall_s"]

@@ -39,6 +39,7 @@ from protocol.hot_codec import parse_frames
 from protocol.hot_decode import whole_step_closed
 from protocol.hot_encode import geodesy_constants
 from protocol.link_zenoh import open_session, session_options
+from protocol.zenoh_runtime import use_single_runtime
 from protocol.links import DEFAULT_SPIN_US, LinkError, open_link
 from protocol.missions import MissionFileError, load_mission
 from protocol.sensor_frame import new_frame
@@ -667,6 +668,7 @@ def main(argv: list[str] | None = None) -> int:
         signal.signal(sig, signal.SIG_DFL)
     args = build_parser().parse_args(argv)
     n = args.vehicle_id
+    use_single_runtime()   # zenoh's runtimes on one thread, before any session opens (ZENOH_RUNTIME wins)
     if not 1 <= n <= 255:
         print(f"vamex-fsw: --vehicle-id must be 1..255, got {n}", file=sys.stderr)
         return 2

@@ -30,13 +30,14 @@ from __future__ import annotations
 
 import json
 import threading
+import time
 import weakref
 from urllib.parse import parse_qs
 
 import zenoh
 
 from protocol.links import MAX_CHUNKS_PER_RECV, Link, LinkError
-from protocol.wakeup import Inbox
+from protocol.wakeup import Inbox, signal_count, wait_readable
 
 # role -> (key suffix published on, key suffix subscribed to)
 ROLE_KEYS = {
@@ -49,6 +50,17 @@ ROLE_KEYS = {
 # publisher congestion control by URL value, and the default per role (see the module docstring)
 CONGESTION = {"block": zenoh.CongestionControl.BLOCK, "drop": zenoh.CongestionControl.DROP}
 DEFAULT_CONGESTION = {"sim": "block", "fsw": "block", "gcs": "drop", "fsw-gcs": "drop"}
+
+# how a link takes its samples by URL value (rx=), and the default per role: the lockstep roles
+# read zenoh's FIFO channel themselves (no Python runs on zenoh's thread, no hand-over between
+# threads: measured 0.74x the callback's round trip on zenoh's default runtime, 0.69x on the
+# single runtime thread of protocol/zenoh_runtime.py); the others are fed by a callback, whose
+# wait blocks in select() and costs no CPU while idle
+RX_MODES = ("fifo", "callback")
+DEFAULT_RX = {"sim": "fifo", "fsw": "fifo", "gcs": "callback", "fsw-gcs": "callback"}
+# a FIFO wait past the spin polls the channel at these growing intervals (on the signal pipe)
+FIFO_POLL_FIRST_S, FIFO_POLL_MAX_S = 20e-6, 1e-3
+_SIGNALLED = object()      # what a FIFO spin's probe returns when a signal arrived
 
 _TRUE = {"1", "true", "on", "yes"}
 _FALSE = {"0", "false", "off", "no"}
@@ -183,6 +195,7 @@ class ZenohLink(Link):
         lowlatency: bool | None = None,
         express: bool = True,
         congestion: str | None = None,
+        rx: str | None = None,
         **kw,
     ) -> None:
         super().__init__(url, **kw)
@@ -202,6 +215,10 @@ class ZenohLink(Link):
         if congestion not in CONGESTION:
             raise LinkError(f"{url}: congestion={congestion!r} is not one of {', '.join(CONGESTION)}")
         self.congestion = congestion
+        rx = DEFAULT_RX.get(role, "callback") if rx is None else rx
+        if rx not in RX_MODES:
+            raise LinkError(f"{url}: rx={rx!r} is not one of {', '.join(RX_MODES)}")
+        self.rx = rx
         self.pub_key, self.sub_key = pub_key, sub_key
         self._owns_session = session is None
         if session is None:
@@ -223,7 +240,10 @@ class ZenohLink(Link):
         self._inbox = Inbox()
         inbox_put = self._inbox.put
         try:
-            self._sub = session.declare_subscriber(sub_key, lambda sample: inbox_put(sample.payload.to_bytes()))
+            if rx == "fifo":                  # zenoh's default handler: a FIFO channel we poll
+                self._sub = session.declare_subscriber(sub_key)
+            else:
+                self._sub = session.declare_subscriber(sub_key, lambda sample: inbox_put(sample.payload.to_bytes()))
             self._pub = session.declare_publisher(pub_key, express=express, congestion_control=CONGESTION[congestion])
         except Exception as exc:
             if self._owns_session:
@@ -236,7 +256,7 @@ class ZenohLink(Link):
     @classmethod
     def from_url(cls, url: str, **kw) -> "ZenohLink":
         """zenoh/<prefix>?role=..&mode=..&scouting=on|off&listen=EP,EP&connect=EP&config=FILE
-        &lowlatency=on|off&express=on|off&congestion=block|drop&pub=KEY&sub=KEY
+        &lowlatency=on|off&express=on|off&congestion=block|drop&rx=fifo|callback&pub=KEY&sub=KEY
 
         Keyword arguments win over URL parameters.
         """
@@ -256,6 +276,8 @@ class ZenohLink(Link):
                 opts["express"] = _flag(value, key, url)
             elif key == "congestion":
                 opts["congestion"] = value
+            elif key == "rx":
+                opts["rx"] = value
             elif key in ("pub", "sub"):
                 opts[f"{key}_key"] = value
             else:
@@ -280,7 +302,53 @@ class ZenohLink(Link):
             return False
 
     def _receive(self, timeout_s: float) -> list[bytes]:
-        return self._inbox.take(timeout_s, MAX_CHUNKS_PER_RECV)
+        if self.rx != "fifo":
+            return self._inbox.take(timeout_s, MAX_CHUNKS_PER_RECV)
+        if self._closed:
+            return []
+        take = self._sub.try_recv
+        try:
+            sample = take()
+            if sample is None and timeout_s > 0.0:
+                sample = self._wait_fifo(take, timeout_s)
+            chunks = []
+            while sample is not None:
+                chunks.append(sample.payload.to_bytes())
+                if len(chunks) >= MAX_CHUNKS_PER_RECV:
+                    break
+                sample = take()
+        except Exception:                    # the session closing underneath us
+            return []
+        return chunks
+
+    def _wait_fifo(self, take, timeout_s: float):
+        """The first sample within timeout_s, or None: a spin after a send (SpinWait.spin), then
+        polls at growing intervals, each wait on the signal pipe, so that a signal ends it."""
+        signals = signal_count()
+
+        def probe():
+            got = take()
+            if got is not None:
+                return got
+            wait_readable((), 0.0)            # takes a signal's wake-up byte, if one came
+            return _SIGNALLED if signal_count() != signals else None
+
+        sample, timeout_s = self._spin.spin(probe, timeout_s)
+        if sample is _SIGNALLED:
+            return None
+        if sample is not None:
+            return sample
+        end = time.perf_counter() + timeout_s
+        pause = FIFO_POLL_FIRST_S
+        while True:
+            sample = take()
+            if sample is not None:
+                return sample
+            left = end - time.perf_counter()
+            if left <= 0.0 or signal_count() != signals:
+                return None
+            wait_readable([], min(pause, left))
+            pause = min(2.0 * pause, FIFO_POLL_MAX_S)
 
     def _close(self) -> None:
         _open_links.discard(self)

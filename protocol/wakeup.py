@@ -169,6 +169,36 @@ class SpinWait:
                 self._judge(now - start, time.thread_time() - cpu0, answered=False)
                 return None
 
+    def spin(self, probe, timeout_s: float):
+        """For a wait that is not on descriptors (a zenoh FIFO handler): call probe() until it
+        returns something other than None or the budget has passed, with the arm, yields and
+        back-off of wait(). Returns (what probe returned or None, the part of timeout_s left)."""
+        if not (self._armed and timeout_s > 0.0):
+            return None, timeout_s
+        self._armed = False
+        start = time.perf_counter()
+        if self.budget_s <= 0.0 or start < self._resume_at:
+            return None, timeout_s
+        self.spins += 1
+        end = start + min(self.budget_s, timeout_s)
+        cpu0 = time.thread_time()
+        yield_ = os.sched_yield
+        clock = time.perf_counter
+        polls = 0
+        while True:
+            got = probe()
+            if got is not None:
+                self.hits += 1
+                if polls:                     # the spin waited for it (one there at once tells nothing)
+                    self._judge(clock() - start, time.thread_time() - cpu0, answered=True)
+                return got, timeout_s - (clock() - start)
+            polls += 1
+            yield_()
+            now = clock()
+            if now >= end:
+                self._judge(now - start, time.thread_time() - cpu0, answered=False)
+                return None, timeout_s - (now - start)
+
     def _poller(self, fds: list):
         """A poll() over fds and the signal pipe, kept while they stay the same; None if an fd
         is closed (the caller's read then sees the error)."""

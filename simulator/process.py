@@ -23,6 +23,7 @@ import numpy as np
 
 from protocol import mavlink_vamex as mv
 from protocol.fast_exit import run_and_exit
+from protocol.zenoh_runtime import use_single_runtime
 from protocol.links import DEFAULT_SPIN_US, LinkError, open_link
 from protocol.timing_stats import TimingStats
 from protocol.wakeup import install_signal_wakeup
@@ -526,6 +527,7 @@ def main(argv=None) -> int:
     ap = build_parser()
     args = ap.parse_args(argv)
     period_us = _check_args(ap, args)
+    use_single_runtime()   # zenoh's runtimes on one thread, before any session opens (ZENOH_RUNTIME wins)
     n = args.vehicle_id
     url = args.connect or default_url(n)
     try:

@@ -49,16 +49,19 @@ def free_udp_port() -> int:
 @dataclass(frozen=True)
 class Bus:
     """The zenoh URLs of one vehicle: the simulator listens, the flight software connects to it
-    and listens for ground stations, which connect to the flight software. lowlatency=True puts
-    the lockstep connection (simulator <-> flight software) on zenoh's low-latency transport."""
+    and listens for ground stations, which connect to the flight software. lowlatency (the
+    default) puts the lockstep connection (simulator <-> flight software) on zenoh's low-latency
+    transport: with the programs' single runtime thread and FIFO receive, a 180 s digital-8 at
+    250 Hz took 7.2 s against 22.7 s on the standard transport (docs/processes.md, "Zenoh's
+    fastest configuration"). The ground-station connection keeps the standard transport."""
 
     vehicle_id: int
     sim_port: int
     gcs_port: int
-    lowlatency: bool = False
+    lowlatency: bool = True
 
     @classmethod
-    def new(cls, vehicle_id: int = 1, lowlatency: bool = False) -> "Bus":
+    def new(cls, vehicle_id: int = 1, lowlatency: bool = True) -> "Bus":
         return cls(vehicle_id, free_port(), free_port(), lowlatency)
 
     def _lockstep_url(self, role: str, endpoint: str) -> str:
