@@ -58,8 +58,10 @@ DEFAULT_CONGESTION = {"sim": "block", "fsw": "block", "gcs": "drop", "fsw-gcs": 
 # wait blocks in select() and costs no CPU while idle
 RX_MODES = ("fifo", "callback")
 DEFAULT_RX = {"sim": "fifo", "fsw": "fifo", "gcs": "callback", "fsw-gcs": "callback"}
-# a FIFO wait past the spin polls the channel at these growing intervals (on the signal pipe)
-FIFO_POLL_FIRST_S, FIFO_POLL_MAX_S = 20e-6, 1e-3
+# a FIFO wait past the spin polls the channel at growing intervals (on the signal pipe), from the
+# first after a send or a sample to the last, kept from wait to wait while nothing comes: an idle
+# vamex-fsw polled 8.6 % of a core with a 1 ms cap restarted at every wait, against 3.5 % blocking
+FIFO_POLL_FIRST_S, FIFO_POLL_MAX_S = 20e-6, 2e-3
 _SIGNALLED = object()      # what a FIFO spin's probe returns when a signal arrived
 
 _TRUE = {"1", "true", "on", "yes"}
@@ -219,6 +221,7 @@ class ZenohLink(Link):
         if rx not in RX_MODES:
             raise LinkError(f"{url}: rx={rx!r} is not one of {', '.join(RX_MODES)}")
         self.rx = rx
+        self._fifo_pause = FIFO_POLL_FIRST_S
         self.pub_key, self.sub_key = pub_key, sub_key
         self._owns_session = session is None
         if session is None:
@@ -295,6 +298,7 @@ class ZenohLink(Link):
             return False
 
     def _transmit(self, data: bytes) -> bool:
+        self._fifo_pause = FIFO_POLL_FIRST_S      # an answer may be due: poll often again
         try:
             self._pub.put(data)
             return True
@@ -312,6 +316,8 @@ class ZenohLink(Link):
             if sample is None and timeout_s > 0.0:
                 sample = self._wait_fifo(take, timeout_s)
             chunks = []
+            if sample is not None:
+                self._fifo_pause = FIFO_POLL_FIRST_S
             while sample is not None:
                 chunks.append(sample.payload.to_bytes())
                 if len(chunks) >= MAX_CHUNKS_PER_RECV:
@@ -339,7 +345,6 @@ class ZenohLink(Link):
         if sample is not None:
             return sample
         end = time.perf_counter() + timeout_s
-        pause = FIFO_POLL_FIRST_S
         while True:
             sample = take()
             if sample is not None:
@@ -347,8 +352,9 @@ class ZenohLink(Link):
             left = end - time.perf_counter()
             if left <= 0.0 or signal_count() != signals:
                 return None
+            pause = self._fifo_pause
             wait_readable([], min(pause, left))
-            pause = min(2.0 * pause, FIFO_POLL_MAX_S)
+            self._fifo_pause = min(2.0 * pause, FIFO_POLL_MAX_S)
 
     def _close(self) -> None:
         _open_links.discard(self)
