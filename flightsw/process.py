@@ -650,7 +650,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="how each simulator step is decoded: an ordinary step datagram in one compiled call "
                         "(protocol/hot_decode.py), or message by message; the same frames (default compiled)")
     p.add_argument("--spin-us", type=float, default=DEFAULT_SPIN_US, metavar="US",
-                   help="on a UDP or TCP --sim link, poll up to US microseconds for the simulator's next state "
+                   help="on a UDP, TCP or zenoh --sim link, poll up to US microseconds for the simulator's next state "
                         "before blocking; backs off while states take longer; 0 = block at once "
                         f"(default {DEFAULT_SPIN_US:g})")
     p.add_argument("--quiet", action="store_true", help="do not print status texts on stderr")

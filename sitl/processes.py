@@ -51,9 +51,9 @@ class Bus:
     """The zenoh URLs of one vehicle: the simulator listens, the flight software connects to it
     and listens for ground stations, which connect to the flight software. lowlatency (the
     default) puts the lockstep connection (simulator <-> flight software) on zenoh's low-latency
-    transport: with the programs' single runtime thread and FIFO receive, a 180 s digital-8 at
-    250 Hz took 7.2 s against 22.7 s on the standard transport (docs/processes.md, "Zenoh's
-    fastest configuration"). The ground-station connection keeps the standard transport."""
+    transport, the fastest zenoh lockstep we measured (docs/processes.md, "Zenoh's fastest
+    configuration"; docs/lockstep_figures.md beside the standard transport). The
+    ground-station connection keeps the standard transport."""
 
     vehicle_id: int
     sim_port: int
