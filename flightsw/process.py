@@ -377,17 +377,23 @@ class FlightSoftware:
             key = ap.step_truth(t_state, truth, frame)
             if key is None:                   # a late copy of an older state: no answer
                 return
-            sim = self.sim
-            data = sim.pack_values(ID_ACTUATOR_CONTROLS, answer_values(key))
-            t1 = time.perf_counter_ns()
-            sim.send(data, 1)
-            t2 = time.perf_counter_ns()
-            self.answer_ns += t2 - t_rx
+            t1, t2 = self._send_answer(key, t_rx)
         finally:
             ap.finish_step()
         if ap.t_us == t_state:
             ap.truth_messages_from(chunk, state_pos)
         self._after_answer(t_state, now, t0, t1, t2)
+
+    def _send_answer(self, key, t_from: int) -> tuple[int, int]:
+        """Pack the answer (time_usec, controls, armed flag) and send it: the times (ns) it was
+        packed and sent; the answer latency counts from t_from."""
+        sim = self.sim
+        data = sim.pack_values(ID_ACTUATOR_CONTROLS, answer_values(key))
+        t1 = time.perf_counter_ns()
+        sim.send(data, 1)
+        t2 = time.perf_counter_ns()
+        self.answer_ns += t2 - t_from
+        return t1, t2
 
     def _quick_answered(self, status: int, frame, chunk: bytes, state_pos: int, now: float, t0: int, t1, t2) -> None:
         """_exchange_truth for a step whose command the compiled exchange computed: answered
@@ -398,12 +404,7 @@ class FlightSoftware:
         try:
             key = ap.quick_answered(t_state, frame, status == Q_ANSWERED)
             if status == Q_COMMANDED:
-                sim = self.sim
-                data = sim.pack_values(ID_ACTUATOR_CONTROLS, answer_values(key))
-                t1 = time.perf_counter_ns()
-                sim.send(data, 1)
-                t2 = time.perf_counter_ns()
-                self.answer_ns += t2 - t0
+                t1, t2 = self._send_answer(key, t0)
         finally:
             ap.finish_step()
         ap.truth_messages_from(chunk, state_pos)

@@ -36,6 +36,17 @@ def _autopilot(navigation):
                      mission=load_mission(ROOT / "missions" / "short_hop.plan"), navigator=Navigator())
 
 
+def _datagram(ls, seq):
+    """The simulator's datagram of its state now, as vamex-sim sends it (the first exchange
+    through the codec, without its HIL_ACTUATOR_SCALE)."""
+    got = ls.state_datagram(seq, SYS, 25)
+    if got is not None:
+        return got[0]
+    msgs = [m for m in ls.state_messages() if m.get_type() != "HIL_ACTUATOR_SCALE"]
+    pk = mv.MAVLink(None, srcSystem=SYS, srcComponent=25)
+    return b"".join(m.pack(pk) for m in msgs)
+
+
 def _nav_state(ap):
     return [a.copy() for a in ap.navigator.arrays()] + [ap.navigator.meas.copy()]
 
@@ -67,13 +78,7 @@ def test_step_truth_answers_and_navigates_as_step(navigation):
     steps = 0
     seq = 0
     while not ls.end_reached:
-        got = ls.state_datagram(seq, SYS, 25)
-        if got is None:                       # the first exchange: through the codec for both
-            msgs = [m for m in ls.state_messages() if m.get_type() != "HIL_ACTUATOR_SCALE"]
-            pk = mv.MAVLink(None, srcSystem=SYS, srcComponent=25)
-            data = b"".join(m.pack(pk) for m in msgs)
-        else:
-            data = got[0]
+        data = _datagram(ls, seq)
         seq = (seq + 10) % 256
         if steps >= 400 and not slow.armed:   # commands between exchanges, as from a ground station
             results = [ap.arm(hil_fresh=True)[0] for ap in (fast, slow)]    # (on the estimator: once
@@ -148,19 +153,18 @@ def test_the_compiled_exchange_answers_as_step():
     seq = 0
     answer_seq = 3
     while not ls.end_reached:
-        got = ls.state_datagram(seq, SYS, 25)
-        if got is None:
-            msgs = [m for m in ls.state_messages() if m.get_type() != "HIL_ACTUATOR_SCALE"]
-            pk = mv.MAVLink(None, srcSystem=SYS, srcComponent=25)
-            data = b"".join(m.pack(pk) for m in msgs)
-        else:
-            data = got[0]
+        data = _datagram(ls, seq)
         seq = (seq + 10) % 256
         if ls.t_us == 1_600_000 and not slow.armed:
             for ap in (quick, slow):
                 assert ap.arm(hil_fresh=True)[0] == 0 and ap.start_mission()[0] == 0
         ref = fa_slow.decode_whole_step(data, SYS)
         t_quick = quick.quick_time()
+        poisoned = ls.t_us == 12_000_000           # a command that is not finite, once: held controls
+        if poisoned:
+            assert t_quick is not None and quick.x.tolist() == slow.x.tolist()
+            saved = quick.x.copy()
+            quick.x[:] = slow.x[:] = np.nan
         if ref is None or t_quick is None:        # the other paths: tested above
             whole = fa_q.decode_whole_step(data, SYS)
             assert (whole is None) == (ref is None)
@@ -197,9 +201,11 @@ def test_the_compiled_exchange_answers_as_step():
         assert values == lay.values_of(want)
         for a, b in zip(_nav_state(quick), _nav_state(slow)):
             np.testing.assert_array_equal(a, b)
+        if poisoned:
+            quick.x[:] = slow.x[:] = saved
         ls.handle(_wire(lay.message(values)))
         ls.step()
-    assert answered > 0.8 * ls.counters.exchanges and commanded == 0
+    assert answered > 0.8 * ls.counters.exchanges and commanded == 1
     assert _signatures() | {"quick_exchange_into": len(Q.quick_exchange_into.signatures)} == compiled
     assert quick.mode == slow.mode and quick.stats == slow.stats and quick.events == slow.events
     assert any("touchdown" in text for _, text in slow.events), slow.events
