@@ -277,7 +277,12 @@ class FlightSoftware:
             status = ran[0]
             if status == Q_ANSWERED:
                 t1 = time.perf_counter_ns()
-                sim.send(self._quick.answer(), 1)
+                try:
+                    sim.send(self._quick.answer(), 1)
+                except Exception as e:     # a link closed underneath: as a lost answer, the bookkeeping goes on
+                    self.sim_errors += 1
+                    if self.verbose:
+                        print(f"vamex-fsw[{self.system_id}]: answer not sent: {e!r}", file=sys.stderr, flush=True)
                 mav.seq = (mav.seq + 1) % 256
                 t2 = time.perf_counter_ns()
                 self.answer_ns += t2 - t0
@@ -652,7 +657,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "(protocol/hot_decode.py), or message by message; the same frames (default compiled)")
     p.add_argument("--spin-us", type=float, default=DEFAULT_SPIN_US, metavar="US",
                    help="on a UDP, TCP or zenoh --sim link, poll up to US microseconds for the simulator's next state "
-                        "before blocking; backs off while states take longer; 0 = block at once "
+                        "before blocking; backs off while states take longer; 0 = block at once (zenoh: poll) "
                         f"(default {DEFAULT_SPIN_US:g})")
     p.add_argument("--quiet", action="store_true", help="do not print status texts on stderr")
     p.add_argument("--gcs-key", type=Path, default=None, metavar="FILE",

@@ -59,9 +59,11 @@ DEFAULT_CONGESTION = {"sim": "block", "fsw": "block", "gcs": "drop", "fsw-gcs": 
 RX_MODES = ("fifo", "callback")
 DEFAULT_RX = {"sim": "fifo", "fsw": "fifo", "gcs": "callback", "fsw-gcs": "callback"}
 # a FIFO wait past the spin polls the channel at growing intervals (on the signal pipe), from the
-# first after a send or a sample to the last, kept from wait to wait while nothing comes: an idle
-# vamex-fsw polled 8.6 % of a core with a 1 ms cap restarted at every wait, against 3.5 % blocking
-FIFO_POLL_FIRST_S, FIFO_POLL_MAX_S = 20e-6, 2e-3
+# first after a send or a sample, kept from wait to wait while nothing comes, up to FIFO_POLL_BUSY_S
+# while samples flow (a paced lockstep: a state seen at most that late) and FIFO_POLL_MAX_S after
+# FIFO_IDLE_S without one: an idle vamex-fsw polled 8.6 % of a core with a 1 ms cap restarted at
+# every wait, against 3.5 % blocking
+FIFO_POLL_FIRST_S, FIFO_POLL_BUSY_S, FIFO_POLL_MAX_S, FIFO_IDLE_S = 20e-6, 200e-6, 2e-3, 1.0
 _SIGNALLED = object()      # what a FIFO spin's probe returns when a signal arrived
 
 _TRUE = {"1", "true", "on", "yes"}
@@ -222,6 +224,7 @@ class ZenohLink(Link):
             raise LinkError(f"{url}: rx={rx!r} is not one of {', '.join(RX_MODES)}")
         self.rx = rx
         self._fifo_pause = FIFO_POLL_FIRST_S
+        self._fifo_last = 0.0       # perf_counter time of the last sample taken
         self.pub_key, self.sub_key = pub_key, sub_key
         self._owns_session = session is None
         if session is None:
@@ -318,12 +321,14 @@ class ZenohLink(Link):
             chunks = []
             if sample is not None:
                 self._fifo_pause = FIFO_POLL_FIRST_S
+                self._fifo_last = time.perf_counter()
             while sample is not None:
                 chunks.append(sample.payload.to_bytes())
                 if len(chunks) >= MAX_CHUNKS_PER_RECV:
                     break
                 sample = take()
-        except Exception:                    # the session closing underneath us
+        except Exception:                    # the session closing underneath us: no busy loop in recv()
+            wait_readable((), timeout_s)
             return []
         return chunks
 
@@ -339,12 +344,14 @@ class ZenohLink(Link):
             wait_readable((), 0.0)            # takes a signal's wake-up byte, if one came
             return _SIGNALLED if signal_count() != signals else None
 
-        sample, timeout_s = self._spin.spin(probe, timeout_s)
+        sample, timeout_s = self._spin.spin(probe, timeout_s, interrupted=_SIGNALLED)
         if sample is _SIGNALLED:
             return None
         if sample is not None:
             return sample
-        end = time.perf_counter() + timeout_s
+        now = time.perf_counter()
+        end = now + timeout_s
+        cap = FIFO_POLL_MAX_S if now - self._fifo_last > FIFO_IDLE_S else FIFO_POLL_BUSY_S
         while True:
             sample = take()
             if sample is not None:
@@ -354,7 +361,7 @@ class ZenohLink(Link):
                 return None
             pause = self._fifo_pause
             wait_readable([], min(pause, left))
-            self._fifo_pause = min(2.0 * pause, FIFO_POLL_MAX_S)
+            self._fifo_pause = min(2.0 * pause, cap)
 
     def _close(self) -> None:
         _open_links.discard(self)

@@ -169,10 +169,11 @@ class SpinWait:
                 self._judge(now - start, time.thread_time() - cpu0, answered=False)
                 return None
 
-    def spin(self, probe, timeout_s: float):
+    def spin(self, probe, timeout_s: float, interrupted=None):
         """For a wait that is not on descriptors (a zenoh FIFO handler): call probe() until it
         returns something other than None or the budget has passed, with the arm, yields and
-        back-off of wait(). Returns (what probe returned or None, the part of timeout_s left)."""
+        back-off of wait(). Returns (what probe returned or None, the part of timeout_s left).
+        probe() returning `interrupted` (a signal came) ends the spin without judging it."""
         if not (self._armed and timeout_s > 0.0):
             return None, timeout_s
         self._armed = False
@@ -187,6 +188,8 @@ class SpinWait:
         polls = 0
         while True:
             got = probe()
+            if got is not None and got is interrupted:
+                return got, timeout_s - (clock() - start)
             if got is not None:
                 self.hits += 1
                 if polls:                     # the spin waited for it (one there at once tells nothing)

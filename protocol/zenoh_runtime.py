@@ -9,7 +9,8 @@ session, so vamex-sim and vamex-fsw call use_single_runtime() first thing. A ZEN
 user set wins (ZENOH_RUNTIME='()' gives zenoh's own defaults).
 
 The price: every zenoh callback and every I/O task of the process shares that thread, so a
-callback that waits stalls the process's other zenoh links; ours only append to a queue.
+callback that waits stalls the process's other zenoh links. Ours only append to a queue, but
+each first takes Python's GIL, so it waits for the main thread's next send or wait.
 """
 from __future__ import annotations
 

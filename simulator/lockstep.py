@@ -469,8 +469,9 @@ class Lockstep:
         parsing it into an object: True. False, with nothing done, for any other datagram:
         parse it and handle its messages."""
         n = len(data)
-        if n < 12 or data[0] != 0xFD or data[2] != 0 or n != data[1] + 12 or data[7:10] != _CONTROLS_ID:
-            return False
+        if (n < 12 or data[0] != 0xFD or data[2] != 0 or n != data[1] + 12 or data[1] > _CONTROLS_SIZE
+                or data[7:10] != _CONTROLS_ID):
+            return False              # (a payload longer than the message's: the parser decides)
         if frame_crc(data[1:n - 2], _CONTROLS_CRC_EXTRA) != data[n - 2:]:
             return False
         t0 = time.perf_counter()

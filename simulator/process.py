@@ -141,7 +141,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="progress line on stderr every SECONDS of wall time; 0 = off (default 5)")
     ap.add_argument("--spin-us", type=float, default=DEFAULT_SPIN_US, metavar="US",
                     help="on a UDP, TCP or zenoh --connect link, poll up to US microseconds for the flight software's "
-                         "answer before blocking; backs off while answers take longer; 0 = block at once "
+                         "answer before blocking; backs off while answers take longer; 0 = block at once (zenoh: poll) "
                          f"(default {DEFAULT_SPIN_US:g})")
     return ap
 

@@ -164,3 +164,21 @@ def test_warm_up_loads_the_whole_exchange_call():
     out = subprocess.run([sys.executable, "-c", WARM_CHECK], capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, out.stderr
     assert out.stdout.split() == ["5", "True", "5", "True"]
+
+
+def test_an_answer_longer_than_its_message_is_left_to_the_parser():
+    """A HIL_ACTUATOR_CONTROLS frame with a good CRC but a payload longer than the message's
+    81 bytes: take_step and take_answer decline it (take_answer raised on it before), with
+    nothing done; the parser then decides."""
+    import struct
+    from protocol.hot_codec import frame_crc
+    vp = load_vehicle(DEFAULT_VEHICLE)
+    ls = Lockstep(vp, vehicle_id=SYS, log=False)
+    payload = struct.pack("<QQ16fB", ls.t_us, 1, *([0.5] * 6 + [0.0] * 10), 128) + b"\x07"
+    body = bytes([len(payload), 0, 0, 0, SYS, 1]) + mv.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS.to_bytes(3, "little")
+    frame = b"\xfd" + body + payload
+    frame += frame_crc(frame[1:], mv.MAVLink_hil_actuator_controls_message.crc_extra)
+    before = _state(ls)
+    assert not ls.take_step(frame, 0, SYS, 25) and not ls.take_answer(frame)
+    assert _state(ls) == before
+    _by_messages(ls, frame)                 # whatever the parser makes of it, it does not raise
