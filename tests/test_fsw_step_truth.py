@@ -210,3 +210,41 @@ def test_the_compiled_exchange_answers_as_step():
     assert quick.mode == slow.mode and quick.stats == slow.stats and quick.events == slow.events
     assert any("touchdown" in text for _, text in slow.events), slow.events
     assert quick.r_c.tolist() == slow.r_c.tolist() and quick.v_c.tolist() == slow.v_c.tolist()
+
+
+def test_vamex_fsw_sends_the_compiled_answers_in_its_link_sequence():
+    """FlightSoftware itself (flightsw/process.py, _whole_step) on a loopback simulator link, fed
+    the simulator's datagrams: each state gets one answer, one HIL_ACTUATOR_CONTROLS frame that
+    vamex-sim takes whole, with the link's next sequence number; most of the flight is answered
+    by the compiled exchange, and nothing raises."""
+    import time
+    import uuid
+    from flightsw.process import FlightSoftware
+    from protocol.links import open_link
+    vp = load_vehicle(DEFAULT_VEHICLE)
+    p = plant.pack(vp)
+    ls = Lockstep(vp, period_us=4000, end_time_us=20_000_000, log=False, p=p, sensors=SensorSuite(p, 7))
+    name = f"unit-{uuid.uuid4().hex}"
+    sim_end = open_link(f"loopback:{name}")
+    ap = _autopilot("truth")
+    fsw = FlightSoftware(ap, f"loopback:{name}", [], SYS, verbose=False)
+    try:
+        assert fsw.compiled_step
+        ap.check_actuator_scale(ls.scale_message())
+        seqs = []
+        seq = 0
+        while not ls.end_reached:
+            if ls.t_us == 1_600_000:
+                assert ap.arm(hil_fresh=True)[0] == 0 and ap.start_mission()[0] == 0
+            fsw._on_sim_chunks([_datagram(ls, seq)], time.monotonic())
+            seq = (seq + 10) % 256
+            (answer,) = sim_end.recv_chunks(0.0)
+            assert ls.take_answer(answer)
+            seqs.append(answer[4])
+            ls.step()
+        assert all((b - a) % 256 == 1 for a, b in zip(seqs, seqs[1:]))
+        assert ap.quick_steps > 0.7 * len(seqs) and fsw.sim_errors == 0 and fsw.answer_ns > 0
+        assert ls.counters.disarmed < 0.1 * len(seqs)          # it flew
+    finally:
+        fsw.close()
+        sim_end.close()
