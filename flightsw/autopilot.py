@@ -378,7 +378,7 @@ class Autopilot:
     def _quick(self, t: int, frame) -> bool:
         """Is state t an ordinary exchange of a flight on the trajectory generator, on which
         _step_decoded would do nothing but the control step and its bookkeeping? The next
-        period after the last state (quick_time), with a sensor frame."""
+        period after the last state (_quick_next), with a sensor frame."""
         return frame is not None and t == self._quick_next()
 
     def _quick_next(self):
