@@ -4,11 +4,12 @@ Run: .venv/bin/python bench/lockstep.py
 vamex-sim (--speed 0) and vamex-fsw (--mission digital8 --autostart, navigation truth, no ground
 station, --stats) over UDP on loopback (the fastest local link, vamex-sitl's default) and over
 zenoh (vamex-sitl's bus, on zenoh's low-latency transport; zenoh-std: the standard transport), at
-250 Hz and 1 kHz exchange. Prints per run: the lockstep wall time and real-time factor; the
-work per exchange measured inside each process, waiting excluded (simulator: compiled step, codecs, shell, send, parse; flight software: parse,
-sensor frames, step, send) and their sum; the answer wait; each process's peak resident memory;
-and the ratio of wall time per exchange to (that link's raw round trip + the work), with raw
-round trips of the same payload between two Python processes measured in the same run.
+250 Hz and 1 kHz exchange. Prints per run: the lockstep wall time and real-time factor; the work
+per exchange measured inside each process, waiting excluded (simulator: compiled step, codecs,
+shell, send, parse; flight software: parse, sensor frames, step, send) and their sum; the answer
+wait; each process's peak resident memory; and the ratio of wall time per exchange to (that link's
+raw round trip + the work), with raw round trips of the same payload between two Python processes
+measured in the same run.
 The last two lines: lockstep_realtime_factor_250hz_zenoh=<zenoh> and then
 lockstep_realtime_factor_250hz=<fastest local link>.
 

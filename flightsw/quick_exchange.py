@@ -124,8 +124,8 @@ class QuickExchange:
         info = fa._whole_info
         fa.truth_ok = False
         status = quick_exchange_into(data_u8, sysid, period, last, seen, frame, info, fa.truth_geodesy, fa.truth,
-                                     ap.x, ap.p, ap.meas, self.r_c, float(ap.yaw_rate_c), ap.period_us * 1e-6, float(ap.w2), ap.u,
-                                     ap.sig, ap._c6, self.buf, hdr, self.f32)
+                                     ap.x, ap.p, ap.meas, self.r_c, float(ap.yaw_rate_c), ap.period_us * 1e-6,
+                                     float(ap.w2), ap.u, ap.sig, ap._c6, self.buf, hdr, self.f32)
         return status, frame, info
 
     def answer(self) -> bytes:

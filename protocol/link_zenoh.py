@@ -62,7 +62,7 @@ DEFAULT_RX = {"sim": "fifo", "fsw": "fifo", "gcs": "callback", "fsw-gcs": "callb
 # first after a send or a sample, kept from wait to wait while nothing comes, up to FIFO_POLL_BUSY_S
 # while samples flow (a paced lockstep: a state seen at most that late) and FIFO_POLL_MAX_S after
 # FIFO_IDLE_S without one: an idle vamex-fsw polled 8.6 % of a core with a 1 ms cap restarted at
-# every wait, against 3.5 % blocking
+# every wait, against 3.6 % with the callback
 FIFO_POLL_FIRST_S, FIFO_POLL_BUSY_S, FIFO_POLL_MAX_S, FIFO_IDLE_S = 20e-6, 200e-6, 2e-3, 1.0
 _SIGNALLED = object()      # what a FIFO spin's probe returns when a signal arrived
 

@@ -140,8 +140,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--progress", type=float, default=5.0, metavar="SECONDS",
                     help="progress line on stderr every SECONDS of wall time; 0 = off (default 5)")
     ap.add_argument("--spin-us", type=float, default=DEFAULT_SPIN_US, metavar="US",
-                    help="on a UDP, TCP or zenoh --connect link, poll up to US microseconds for the flight software's "
-                         "answer before blocking; backs off while answers take longer; 0 = block at once (zenoh: poll) "
+                    help="on a UDP, TCP or zenoh --connect link, poll up to US microseconds for the flight "
+                         "software's answer before blocking; backs off while answers take longer; 0 = block at once "
+                         "(zenoh: poll) "
                          f"(default {DEFAULT_SPIN_US:g})")
     return ap
 
